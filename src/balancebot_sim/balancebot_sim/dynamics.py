@@ -1,0 +1,268 @@
+"""Nonlinear sagittal-plane dynamics of the two-wheel self-balancing robot (paper Section 2).
+
+State ``s = [x, x_dot, theta, theta_dot]`` (m, m/s, rad, rad/s), REP-103 axes: ``x`` forward,
+``theta`` = pitch about +y (positive = body top leaning forward). The derivation (Euler-Lagrange,
+which Table 2 masses go where, where the motor torque acts) is in ``docs/model.md``.
+
+Everything here broadcasts over leading batch dimensions: ``state`` may be ``(4,)`` or ``(..., 4)``
+and ``u`` a scalar or an array of the batch shape, so the tuner can integrate many episodes at once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
+
+STATE_DIM = 4
+IX, IXD, ITH, ITHD = range(STATE_DIM)
+STATE_NAMES = ('x_m', 'x_dot_mps', 'theta_rad', 'theta_dot_radps')
+
+
+class PlantParamsError(ValueError):
+    """A plant parameter is out of its physical range."""
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical parameters (defaults: paper Table 2; damping values are ours, see docs/model.md).
+
+    Attributes
+    ----------
+    body_mass_kg : M_p, pendulum/body mass, lumped at ``com_distance_m`` above the axle.
+    chassis_mass_kg : M_c, chassis/train mass; translates with the axle (does not tilt).
+    com_distance_m : l, axle to body centre of gravity.
+    wheel_radius_m : r.
+    wheel_mass_kg : M_w, mass of ONE wheel (two wheels).
+    wheel_base_m : D, distance between the wheels (only used for yaw/encoders, not sagittal).
+    gravity_mps2 : g.
+    body_inertia_com_kgm2 : J_B about the body CoM. Table 2 gives J_p = M_p l^2 about the axle,
+        i.e. a point mass, so the default is 0 (J_p is then exactly M_p l^2).
+    wheel_inertia_kgm2 : J_w of ONE wheel about its axle; None means Table 2's M_w r^2 / 2.
+    damping_x_nspm : D_x, viscous translational damping (rolling resistance), N*s/m.
+    damping_theta_nmspr : D_theta, viscous damping on the body rate, N*m*s/rad.
+    """
+
+    body_mass_kg: float = 0.52
+    chassis_mass_kg: float = 1.80
+    com_distance_m: float = 0.25
+    wheel_radius_m: float = 0.04
+    wheel_mass_kg: float = 0.10
+    wheel_base_m: float = 0.14
+    gravity_mps2: float = 9.80
+    body_inertia_com_kgm2: float = 0.0
+    wheel_inertia_kgm2: float | None = None
+    damping_x_nspm: float = 0.05
+    damping_theta_nmspr: float = 0.002
+
+    def __post_init__(self) -> None:
+        positive = ('body_mass_kg', 'com_distance_m', 'wheel_radius_m', 'gravity_mps2')
+        for name in positive:
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0.0:
+                msg = f'plant parameter {name} must be finite and > 0, got {value!r}'
+                raise PlantParamsError(msg)
+        non_negative = ('chassis_mass_kg', 'wheel_mass_kg', 'wheel_base_m',
+                        'body_inertia_com_kgm2', 'damping_x_nspm', 'damping_theta_nmspr')
+        for name in non_negative:
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0.0:
+                msg = f'plant parameter {name} must be finite and >= 0, got {value!r}'
+                raise PlantParamsError(msg)
+        if self.wheel_inertia_kgm2 is not None and not self.wheel_inertia_kgm2 >= 0.0:
+            msg = f'plant parameter wheel_inertia_kgm2 must be >= 0, got {self.wheel_inertia_kgm2!r}'
+            raise PlantParamsError(msg)
+
+    @cached_property
+    def wheel_inertia(self) -> float:
+        """J_w of one wheel, kg*m^2 (Table 2: M_w r^2 / 2 = 8.0e-5)."""
+        if self.wheel_inertia_kgm2 is not None:
+            return self.wheel_inertia_kgm2
+        return 0.5 * self.wheel_mass_kg * self.wheel_radius_m**2
+
+    @cached_property
+    def translating_mass(self) -> float:
+        """a = M_c + M_p + 2 M_w + 2 J_w / r^2: effective mass seen by x, kg (docs/model.md)."""
+        return (self.chassis_mass_kg + self.body_mass_kg + 2.0 * self.wheel_mass_kg
+                + 2.0 * self.wheel_inertia / self.wheel_radius_m**2)
+
+    @cached_property
+    def coupling(self) -> float:
+        """b = M_p l, kg*m."""
+        return self.body_mass_kg * self.com_distance_m
+
+    @cached_property
+    def body_inertia_axle(self) -> float:
+        """c = J_B + M_p l^2: body inertia about the axle, kg*m^2 (Table 2's J_p when J_B = 0)."""
+        return self.body_inertia_com_kgm2 + self.body_mass_kg * self.com_distance_m**2
+
+
+def _accelerations(params: PlantParams, x_dot, theta, theta_dot, u, body_torque, body_force,
+                   sin=np.sin, cos=np.cos):
+    """(x_ddot, theta_ddot) of the model in docs/model.md; works on floats (math) or arrays (numpy)."""
+    a = params.translating_mass
+    b = params.coupling
+    c = params.body_inertia_axle
+    sin_t = sin(theta)
+    cos_t = cos(theta)
+    rhs_x = (u / params.wheel_radius_m + b * sin_t * theta_dot * theta_dot
+             - params.damping_x_nspm * x_dot + body_force)
+    rhs_t = (b * params.gravity_mps2 * sin_t - u - params.damping_theta_nmspr * theta_dot
+             + body_torque + body_force * params.com_distance_m * cos_t)
+    m12 = b * cos_t
+    det = a * c - m12 * m12
+    return (c * rhs_x - m12 * rhs_t) / det, (a * rhs_t - m12 * rhs_x) / det
+
+
+def dynamics(t: float, state: ArrayLike, u: ArrayLike, params: PlantParams,
+             body_torque: ArrayLike = 0.0, body_force: ArrayLike = 0.0) -> NDArray[np.float64]:
+    """Right-hand side ``ds/dt = f(t, s, u, params)`` of the nonlinear model (docs/model.md).
+
+    Parameters
+    ----------
+    t : time, s (the model is time invariant; kept for the ``f(t, x, u, params)`` convention).
+    state : ``[..., 4]`` state ``[x, x_dot, theta, theta_dot]``.
+    u : total motor torque applied by the body-mounted motors to the wheels, N*m
+        (both wheels together; its reaction ``-u`` acts on the body). Positive drives forward.
+    params : plant parameters.
+    body_torque : external torque on the body about +y (impulse disturbance), N*m.
+    body_force : external horizontal force on the body CoM along +x (fan, push), N.
+
+    Returns
+    -------
+    ``[..., 4]`` time derivative.
+
+    Notes
+    -----
+    With ``a, b, c`` from :class:`PlantParams`:
+
+    .. math::
+        a\\ddot x + b\\cos\\theta\\,\\ddot\\theta = u/r + b\\sin\\theta\\,\\dot\\theta^2 - D_x\\dot x + F
+
+        b\\cos\\theta\\,\\ddot x + c\\ddot\\theta = b g\\sin\\theta - u - D_\\theta\\dot\\theta
+            + \\tau_d + F l\\cos\\theta
+    """
+    del t
+    s = np.asarray(state, dtype=float)
+    x_ddot, theta_ddot = _accelerations(
+        params, s[..., IXD], s[..., ITH], s[..., ITHD], np.asarray(u, dtype=float),
+        np.asarray(body_torque, dtype=float), np.asarray(body_force, dtype=float))
+    out = np.empty(np.broadcast_shapes(s.shape, np.shape(x_ddot) + (STATE_DIM,)))
+    out[..., IX] = s[..., IXD]
+    out[..., IXD] = x_ddot
+    out[..., ITH] = s[..., ITHD]
+    out[..., ITHD] = theta_ddot
+    return out
+
+
+def _rk4_scalar(state: ArrayLike, u: float, params: PlantParams, h: float, substeps: int,
+                body_torque: float, body_force: float) -> NDArray[np.float64]:
+    """Pure-float RK4 for one unbatched state: ~20x faster than numpy on 4-element arrays."""
+    x, v, th, w = (float(z) for z in state)
+    acc = _accelerations
+    sin, cos = math.sin, math.cos
+    for _ in range(substeps):
+        a1, b1 = acc(params, v, th, w, u, body_torque, body_force, sin, cos)
+        v2, w2 = v + 0.5 * h * a1, w + 0.5 * h * b1
+        a2, b2 = acc(params, v2, th + 0.5 * h * w, w2, u, body_torque, body_force, sin, cos)
+        v3, w3 = v + 0.5 * h * a2, w + 0.5 * h * b2
+        a3, b3 = acc(params, v3, th + 0.5 * h * w2, w3, u, body_torque, body_force, sin, cos)
+        v4, w4 = v + h * a3, w + h * b3
+        a4, b4 = acc(params, v4, th + h * w3, w4, u, body_torque, body_force, sin, cos)
+        x += h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        th += h / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+        v += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        w += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+    return np.array([x, v, th, w])
+
+
+def rk4_step(state: ArrayLike, u: ArrayLike, params: PlantParams, dt: float, substeps: int = 4,
+             t: float = 0.0, body_torque: ArrayLike = 0.0,
+             body_force: ArrayLike = 0.0) -> NDArray[np.float64]:
+    """Advance ``state`` by ``dt`` seconds with ``substeps`` classic RK4 steps (ZOH on all inputs).
+
+    An unbatched ``(4,)`` state with scalar inputs takes a pure-float path; batched states
+    ``(..., 4)`` (inputs broadcasting to the batch shape) take the numpy path. Both evaluate the
+    same :func:`_accelerations`.
+    """
+    if not dt > 0.0 or substeps < 1:
+        msg = f'rk4_step needs dt > 0 and substeps >= 1, got dt={dt!r}, substeps={substeps!r}'
+        raise ValueError(msg)
+    h = dt / substeps
+    s = np.asarray(state, dtype=float)
+    if s.shape == (STATE_DIM,) and np.ndim(u) == 0 and np.ndim(body_torque) == 0 \
+            and np.ndim(body_force) == 0:
+        return _rk4_scalar(s, float(u), params, h, substeps, float(body_torque), float(body_force))
+    for i in range(substeps):
+        ti = t + i * h
+        k1 = dynamics(ti, s, u, params, body_torque, body_force)
+        k2 = dynamics(ti + 0.5 * h, s + 0.5 * h * k1, u, params, body_torque, body_force)
+        k3 = dynamics(ti + 0.5 * h, s + 0.5 * h * k2, u, params, body_torque, body_force)
+        k4 = dynamics(ti + h, s + h * k3, u, params, body_torque, body_force)
+        s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return s
+
+
+def total_energy(state: ArrayLike, params: PlantParams) -> NDArray[np.float64]:
+    """Kinetic + potential energy, J (conserved with zero damping and zero input)."""
+    s = np.asarray(state, dtype=float)
+    x_dot, theta, theta_dot = s[..., IXD], s[..., ITH], s[..., ITHD]
+    kinetic = (0.5 * params.translating_mass * x_dot**2
+               + params.coupling * np.cos(theta) * x_dot * theta_dot
+               + 0.5 * params.body_inertia_axle * theta_dot**2)
+    potential = params.coupling * params.gravity_mps2 * np.cos(theta)
+    return kinetic + potential
+
+
+def linearize(params: PlantParams) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Analytic Jacobians ``(A, B)`` of :func:`dynamics` at the upright equilibrium (eq 3).
+
+    ``B`` is for the motor torque ``u`` (N*m).
+    """
+    a = params.translating_mass
+    b = params.coupling
+    c = params.body_inertia_axle
+    r = params.wheel_radius_m
+    g = params.gravity_mps2
+    dx = params.damping_x_nspm
+    dth = params.damping_theta_nmspr
+    det = a * c - b * b
+    A = np.zeros((STATE_DIM, STATE_DIM))
+    A[IX, IXD] = 1.0
+    A[ITH, ITHD] = 1.0
+    # x_ddot = (c*rhs_x - b*rhs_t)/det ; theta_ddot = (a*rhs_t - b*rhs_x)/det, linearized.
+    A[IXD, IXD] = -c * dx / det
+    A[IXD, ITH] = -b * b * g / det
+    A[IXD, ITHD] = b * dth / det
+    A[ITHD, IXD] = b * dx / det
+    A[ITHD, ITH] = a * b * g / det
+    A[ITHD, ITHD] = -a * dth / det
+    B = np.zeros((STATE_DIM, 1))
+    B[IXD, 0] = (c / r + b) / det
+    B[ITHD, 0] = -(a + b / r) / det
+    return A, B
+
+
+def discretize_zoh(A: ArrayLike, B: ArrayLike,
+                   dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Zero-order-hold discretization (eq 17): ``A_d = e^{A T}``, ``B_d = int_0^T e^{A s} B ds``."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n, m = A.shape[0], B.shape[1]
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = A
+    block[:n, n:] = B
+    phi = expm(block * dt)
+    return phi[:n, :n], phi[:n, n:]
+
+
+def unstable_pole(params: PlantParams) -> float:
+    """Closed form of the open-loop unstable pole without damping: sqrt(a b g / (a c - b^2)), 1/s."""
+    a = params.translating_mass
+    b = params.coupling
+    c = params.body_inertia_axle
+    return float(np.sqrt(a * b * params.gravity_mps2 / (a * c - b * b)))

@@ -1,0 +1,39 @@
+"""Setup for the balancebot_sim ament_python package."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+from xml.etree import ElementTree
+
+PACKAGE = 'balancebot_sim'
+
+
+def _description() -> str:
+    """Return the one-line description from package.xml (single source of truth)."""
+    return ElementTree.parse('package.xml').getroot().findtext('description').strip()
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
+    ],
+    package_data={PACKAGE: ['scenarios/*.yaml', 'data/*']},
+    include_package_data=True,
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='balancebot developers',
+    maintainer_email='balancebot@example.com',
+    description=_description(),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'plant = balancebot_sim.plant_node:main'
+        ],
+    },
+)
