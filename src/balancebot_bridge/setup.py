@@ -1,9 +1,9 @@
 """Setup for the balancebot_bridge ament_python package."""
 
 from glob import glob
+from xml.etree import ElementTree
 
 from setuptools import find_packages, setup
-from xml.etree import ElementTree
 
 PACKAGE = 'balancebot_bridge'
 
@@ -33,7 +33,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'serial_bridge = balancebot_bridge.bridge_node:main',
+            'sim_board = balancebot_bridge.sim_board:main',
+            'hil = balancebot_bridge.hil:main',
         ],
     },
 )

@@ -1,9 +1,9 @@
 """Setup for the balancebot_bringup ament_python package."""
 
 from glob import glob
+from xml.etree import ElementTree
 
 from setuptools import find_packages, setup
-from xml.etree import ElementTree
 
 PACKAGE = 'balancebot_bringup'
 
@@ -33,7 +33,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'run_graph = balancebot_bringup.runners:main',
+            'record = balancebot_bringup.recorder:main',
+            'report = balancebot_bringup.report:main',
+            'demo = balancebot_bringup.demo:main',
         ],
     },
 )

@@ -1,9 +1,9 @@
 """Setup for the balancebot_control ament_python package."""
 
 from glob import glob
+from xml.etree import ElementTree
 
 from setuptools import find_packages, setup
-from xml.etree import ElementTree
 
 PACKAGE = 'balancebot_control'
 
@@ -33,7 +33,12 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'imu_filter = balancebot_control.imu_filter_node:main',
+            'tilt_dflc = balancebot_control.branch_node:main_tilt',
+            'wheel_dflc = balancebot_control.branch_node:main_wheel',
+            'branch = balancebot_control.branch_node:main',
+            'fusion = balancebot_control.fusion_node:main',
+            'classical = balancebot_control.classical_node:main',
         ],
     },
 )

@@ -1,9 +1,9 @@
 """Setup for the balancebot_tuner ament_python package."""
 
 from glob import glob
+from xml.etree import ElementTree
 
 from setuptools import find_packages, setup
-from xml.etree import ElementTree
 
 PACKAGE = 'balancebot_tuner'
 
@@ -33,7 +33,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+
         ],
     },
 )

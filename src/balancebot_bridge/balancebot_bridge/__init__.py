@@ -1,1 +1,4 @@
-"""Binary COBS/CRC serial protocol, serial bridge node to the Arduino Mega 2560 firmware, and a simulated board for hardware-in-the-loop tests."""
+"""Real-robot link: serial protocol, bridge node, firmware, simulated board.
+
+COBS/CRC-16 frames to the Arduino Mega 2560; a simulated board for hardware-in-the-loop tests.
+"""

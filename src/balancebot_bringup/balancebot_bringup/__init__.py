@@ -1,1 +1,4 @@
-"""Graph description, one-process and multi-process runners, launch files, rosbag2 recorder and report for balancebot."""
+"""Graph description, runners, launch files, rosbag2 recorder and report.
+
+One graph description serves the one-process and multi-process runners and the launch files.
+"""

@@ -1,1 +1,4 @@
-"""Nonlinear two-wheel self-balancing robot plant (Euler-Lagrange model, MPU6050 and encoder models, scenarios) and its ROS 2 plant node."""
+"""Two-wheel self-balancing robot plant and its ROS 2 node.
+
+Euler-Lagrange model, MPU6050 and encoder models, scenarios, the stepping simulator.
+"""

@@ -4,8 +4,9 @@ State ``s = [x, x_dot, theta, theta_dot]`` (m, m/s, rad, rad/s), REP-103 axes: `
 ``theta`` = pitch about +y (positive = body top leaning forward). The derivation (Euler-Lagrange,
 which Table 2 masses go where, where the motor torque acts) is in ``docs/model.md``.
 
-Everything here broadcasts over leading batch dimensions: ``state`` may be ``(4,)`` or ``(..., 4)``
-and ``u`` a scalar or an array of the batch shape, so the tuner can integrate many episodes at once.
+Everything here broadcasts over leading batch dimensions: ``state`` may be ``(4,)`` or
+``(..., 4)`` and ``u`` a scalar or an array of the batch shape, so the tuner can integrate many
+episodes at once.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class PlantParams:
     wheel_inertia_kgm2 : J_w of ONE wheel about its axle; None means Table 2's M_w r^2 / 2.
     damping_x_nspm : D_x, viscous translational damping (rolling resistance), N*s/m.
     damping_theta_nmspr : D_theta, viscous damping on the body rate, N*m*s/rad.
+
     """
 
     body_mass_kg: float = 0.52
@@ -74,7 +76,8 @@ class PlantParams:
                 msg = f'plant parameter {name} must be finite and >= 0, got {value!r}'
                 raise PlantParamsError(msg)
         if self.wheel_inertia_kgm2 is not None and not self.wheel_inertia_kgm2 >= 0.0:
-            msg = f'plant parameter wheel_inertia_kgm2 must be >= 0, got {self.wheel_inertia_kgm2!r}'
+            msg = ('plant parameter wheel_inertia_kgm2 must be >= 0, got '
+                   f'{self.wheel_inertia_kgm2!r}')
             raise PlantParamsError(msg)
 
     @cached_property
@@ -86,24 +89,24 @@ class PlantParams:
 
     @cached_property
     def translating_mass(self) -> float:
-        """a = M_c + M_p + 2 M_w + 2 J_w / r^2: effective mass seen by x, kg (docs/model.md)."""
+        """Effective mass seen by x, a = M_c + M_p + 2 M_w + 2 J_w / r^2, kg (docs/model.md)."""
         return (self.chassis_mass_kg + self.body_mass_kg + 2.0 * self.wheel_mass_kg
                 + 2.0 * self.wheel_inertia / self.wheel_radius_m**2)
 
     @cached_property
     def coupling(self) -> float:
-        """b = M_p l, kg*m."""
+        """Coupling b = M_p l, kg*m."""
         return self.body_mass_kg * self.com_distance_m
 
     @cached_property
     def body_inertia_axle(self) -> float:
-        """c = J_B + M_p l^2: body inertia about the axle, kg*m^2 (Table 2's J_p when J_B = 0)."""
+        """Body inertia about the axle c = J_B + M_p l^2, kg*m^2 (Table 2's J_p when J_B = 0)."""
         return self.body_inertia_com_kgm2 + self.body_mass_kg * self.com_distance_m**2
 
 
-def _accelerations(params: PlantParams, x_dot, theta, theta_dot, u, body_torque, body_force,
-                   sin=np.sin, cos=np.cos):
-    """(x_ddot, theta_ddot) of the model in docs/model.md; works on floats (math) or arrays (numpy)."""
+def _accelerations(params: PlantParams, x_dot, theta, theta_dot, u,  # noqa: PLR0917
+                   body_torque, body_force, sin=np.sin, cos=np.cos):
+    """(x_ddot, theta_ddot) of the model in docs/model.md; floats (math) or arrays (numpy)."""
     a = params.translating_mass
     b = params.coupling
     c = params.body_inertia_axle
@@ -118,19 +121,35 @@ def _accelerations(params: PlantParams, x_dot, theta, theta_dot, u, body_torque,
     return (c * rhs_x - m12 * rhs_t) / det, (a * rhs_t - m12 * rhs_x) / det
 
 
-def dynamics(t: float, state: ArrayLike, u: ArrayLike, params: PlantParams,
+def accelerations(params: PlantParams, state, u: float, body_torque: float = 0.0,
+                  body_force: float = 0.0) -> tuple[float, float]:
+    """``(x_ddot, theta_ddot)`` for ONE state (pure floats, no numpy), m/s^2 and rad/s^2.
+
+    Same model as :func:`dynamics`; used per step by the simulator (accelerometer model).
+    """
+    return _accelerations(params, float(state[IXD]), float(state[ITH]), float(state[ITHD]),
+                          float(u), float(body_torque), float(body_force), math.sin, math.cos)
+
+
+def dynamics(t: float, state: ArrayLike, u: ArrayLike, params: PlantParams,  # noqa: PLR0917
              body_torque: ArrayLike = 0.0, body_force: ArrayLike = 0.0) -> NDArray[np.float64]:
-    """Right-hand side ``ds/dt = f(t, s, u, params)`` of the nonlinear model (docs/model.md).
+    r"""Right-hand side ``ds/dt = f(t, s, u, params)`` of the nonlinear model (docs/model.md).
 
     Parameters
     ----------
-    t : time, s (the model is time invariant; kept for the ``f(t, x, u, params)`` convention).
-    state : ``[..., 4]`` state ``[x, x_dot, theta, theta_dot]``.
-    u : total motor torque applied by the body-mounted motors to the wheels, N*m
+    t : float
+        Time, s (the model is time invariant; kept for the ``f(t, x, u, params)`` convention).
+    state : array_like
+        ``[..., 4]`` state ``[x, x_dot, theta, theta_dot]``.
+    u : array_like
+        Total motor torque applied by the body-mounted motors to the wheels, N*m
         (both wheels together; its reaction ``-u`` acts on the body). Positive drives forward.
-    params : plant parameters.
-    body_torque : external torque on the body about +y (impulse disturbance), N*m.
-    body_force : external horizontal force on the body CoM along +x (fan, push), N.
+    params : PlantParams
+        Plant parameters.
+    body_torque : array_like
+        External torque on the body about +y (impulse disturbance), N*m.
+    body_force : array_like
+        External horizontal force on the body CoM along +x (fan, push), N.
 
     Returns
     -------
@@ -141,17 +160,19 @@ def dynamics(t: float, state: ArrayLike, u: ArrayLike, params: PlantParams,
     With ``a, b, c`` from :class:`PlantParams`:
 
     .. math::
-        a\\ddot x + b\\cos\\theta\\,\\ddot\\theta = u/r + b\\sin\\theta\\,\\dot\\theta^2 - D_x\\dot x + F
+        a\ddot x + b\cos\theta\,\ddot\theta
+            = u/r + b\sin\theta\,\dot\theta^2 - D_x\dot x + F
 
-        b\\cos\\theta\\,\\ddot x + c\\ddot\\theta = b g\\sin\\theta - u - D_\\theta\\dot\\theta
-            + \\tau_d + F l\\cos\\theta
+        b\cos\theta\,\ddot x + c\ddot\theta
+            = b g\sin\theta - u - D_\theta\dot\theta + \tau_d + F l\cos\theta
+
     """
     del t
     s = np.asarray(state, dtype=float)
     x_ddot, theta_ddot = _accelerations(
         params, s[..., IXD], s[..., ITH], s[..., ITHD], np.asarray(u, dtype=float),
         np.asarray(body_torque, dtype=float), np.asarray(body_force, dtype=float))
-    out = np.empty(np.broadcast_shapes(s.shape, np.shape(x_ddot) + (STATE_DIM,)))
+    out = np.empty(np.broadcast_shapes(s.shape, (*np.shape(x_ddot), STATE_DIM)))
     out[..., IX] = s[..., IXD]
     out[..., IXD] = x_ddot
     out[..., ITH] = s[..., ITHD]
@@ -159,29 +180,54 @@ def dynamics(t: float, state: ArrayLike, u: ArrayLike, params: PlantParams,
     return out
 
 
-def _rk4_scalar(state: ArrayLike, u: float, params: PlantParams, h: float, substeps: int,
-                body_torque: float, body_force: float) -> NDArray[np.float64]:
-    """Pure-float RK4 for one unbatched state: ~20x faster than numpy on 4-element arrays."""
+def _rk4_scalar(state: ArrayLike, u: float, params: PlantParams, h: float,  # noqa: PLR0917
+                substeps: int, body_torque: float, body_force: float) -> NDArray[np.float64]:
+    """Pure-float RK4 for one unbatched state: ~20x faster than numpy on 4-element arrays.
+
+    Same equations as :func:`_accelerations`, inlined with the constant terms hoisted.
+    """
     x, v, th, w = (float(z) for z in state)
-    acc = _accelerations
+    a = params.translating_mass
+    b = params.coupling
+    c = params.body_inertia_axle
+    ac = a * c
+    bb = b * b
+    bg = b * params.gravity_mps2
+    dx = params.damping_x_nspm
+    dth = params.damping_theta_nmspr
+    fx0 = u / params.wheel_radius_m + body_force  # constant part of rhs_x
+    ft0 = body_torque - u  # constant part of rhs_t
+    fl = body_force * params.com_distance_m
     sin, cos = math.sin, math.cos
+
+    def acc(v: float, th: float, w: float) -> tuple[float, float]:
+        s_t = sin(th)
+        c_t = cos(th)
+        rhs_x = fx0 + b * s_t * w * w - dx * v
+        rhs_t = bg * s_t + ft0 - dth * w + fl * c_t
+        m12 = b * c_t
+        inv = 1.0 / (ac - bb * c_t * c_t)
+        return (c * rhs_x - m12 * rhs_t) * inv, (a * rhs_t - m12 * rhs_x) * inv
+
+    h2 = 0.5 * h
+    h6 = h / 6.0
     for _ in range(substeps):
-        a1, b1 = acc(params, v, th, w, u, body_torque, body_force, sin, cos)
-        v2, w2 = v + 0.5 * h * a1, w + 0.5 * h * b1
-        a2, b2 = acc(params, v2, th + 0.5 * h * w, w2, u, body_torque, body_force, sin, cos)
-        v3, w3 = v + 0.5 * h * a2, w + 0.5 * h * b2
-        a3, b3 = acc(params, v3, th + 0.5 * h * w2, w3, u, body_torque, body_force, sin, cos)
+        a1, b1 = acc(v, th, w)
+        v2, w2 = v + h2 * a1, w + h2 * b1
+        a2, b2 = acc(v2, th + h2 * w, w2)
+        v3, w3 = v + h2 * a2, w + h2 * b2
+        a3, b3 = acc(v3, th + h2 * w2, w3)
         v4, w4 = v + h * a3, w + h * b3
-        a4, b4 = acc(params, v4, th + h * w3, w4, u, body_torque, body_force, sin, cos)
-        x += h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-        th += h / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
-        v += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        w += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        a4, b4 = acc(v4, th + h * w3, w4)
+        x += h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        th += h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+        v += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        w += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
     return np.array([x, v, th, w])
 
 
-def rk4_step(state: ArrayLike, u: ArrayLike, params: PlantParams, dt: float, substeps: int = 4,
-             t: float = 0.0, body_torque: ArrayLike = 0.0,
+def rk4_step(state: ArrayLike, u: ArrayLike, params: PlantParams,  # noqa: PLR0917
+             dt: float, substeps: int = 4, t: float = 0.0, body_torque: ArrayLike = 0.0,
              body_force: ArrayLike = 0.0) -> NDArray[np.float64]:
     """Advance ``state`` by ``dt`` seconds with ``substeps`` classic RK4 steps (ZOH on all inputs).
 
@@ -249,7 +295,7 @@ def linearize(params: PlantParams) -> tuple[NDArray[np.float64], NDArray[np.floa
 
 def discretize_zoh(A: ArrayLike, B: ArrayLike,
                    dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Zero-order-hold discretization (eq 17): ``A_d = e^{A T}``, ``B_d = int_0^T e^{A s} B ds``."""
+    """ZOH discretization (eq 17): ``A_d = e^{A T}``, ``B_d = int_0^T e^{A s} B ds``."""
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     n, m = A.shape[0], B.shape[1]
@@ -261,7 +307,7 @@ def discretize_zoh(A: ArrayLike, B: ArrayLike,
 
 
 def unstable_pole(params: PlantParams) -> float:
-    """Closed form of the open-loop unstable pole without damping: sqrt(a b g / (a c - b^2)), 1/s."""
+    """Open-loop unstable pole without damping, closed form sqrt(a b g / (a c - b^2)), 1/s."""
     a = params.translating_mass
     b = params.coupling
     c = params.body_inertia_axle

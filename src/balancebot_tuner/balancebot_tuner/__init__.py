@@ -1,1 +1,4 @@
-"""Episode runner, metrics, evaluation/comparison CLIs and the Modified-Jaya learning-rate tuner (offline and as a ROS 2 node)."""
+"""Episode runner, metrics, evaluation CLIs and the Modified-Jaya tuner.
+
+Offline (process pool) and as a ROS 2 node driving the live graph.
+"""
