@@ -11,7 +11,6 @@ BUILD_INPUTS := $(wildcard src/*/setup.py src/*/setup.cfg src/*/package.xml src/
 ENV := source tools/ros_env.sh &&
 
 CONTROLLER ?= mjaya-dflc
-SCENARIO ?= case1
 MODE ?= lockstep
 POPULATION ?= 4
 ITERATIONS ?= 3
@@ -40,16 +39,15 @@ test: setup lint
 test-fast: setup
 	$(ENV) python -m pytest -q -p no:cacheprovider -m "not slow" src test
 
-SCENARIOS ?= case1 case2
 demo: setup
-	$(ENV) python -m balancebot_bringup.demo --controller $(CONTROLLER) --scenarios $(SCENARIOS) \
+	$(ENV) python -m balancebot_bringup.demo --controller $(CONTROLLER) --scenarios $(or $(SCENARIO),case1 case2) \
 	    --mode $(MODE) --out results/demo
 
 firmware: setup
 	$(ENV) bash src/balancebot_bridge/firmware/build.sh
 
 hil: setup
-	$(ENV) python -m balancebot_bridge.hil --scenario $(SCENARIO)
+	$(ENV) python -m balancebot_bridge.hil --scenario $(or $(SCENARIO),case1)
 
 tune-service: setup
 	$(ENV) python -m balancebot_bringup.tune_service --population $(POPULATION) \

@@ -13,12 +13,13 @@ Modes (``mode``, read-only):
   faster than real time). If it does not arrive within ``resend_period_s`` (wall clock) sample k is
   published again (discovery, a lost best-effort message); downstream nodes answer a repeated
   stamp from their cache, so repeats never change the trajectory.
-* ``realtime``: a wall-clock timer steps every Ts with the newest command; when no command newer
-  than ``command_timeout_s`` exists the plant applies zero torque.
+* ``realtime``: sample 0 is re-sent (as in lockstep) until its command arrives - the robot is held
+  upright until the controller runs - then a wall-clock timer steps every Ts with the newest
+  command; when no command newer than ``command_timeout_s`` exists the plant applies zero torque.
 
 ``~/reset`` (std_srvs/Trigger) restarts the episode from ``scenario``/``seed``/
 ``initial_tilt_deg``/``duration_s``. Sample-to-command latency (wall clock) is measured for every
-answered sample and reported in the status.
+answered sample (sample 0 excluded: it waits for the graph to start) and reported in the status.
 """
 
 from __future__ import annotations
@@ -202,9 +203,9 @@ class PlantNode(Node):
         self._t_first_cmd = None
         self._t_end = None
         self._timer = None
-        if self._mode == 'lockstep':
-            period = min(0.05, float(self.get_parameter('resend_period_s').value) / 2.0)
-            self._timer = self.create_timer(period, self._on_resend_check, clock=self._steady)
+        self._armed = False
+        period = min(0.05, float(self.get_parameter('resend_period_s').value) / 2.0)
+        self._resend_timer = self.create_timer(period, self._on_resend_check, clock=self._steady)
         self._publish_status('idle')
         if self.get_parameter('autostart').value:
             self.start_episode()
@@ -267,12 +268,11 @@ class PlantNode(Node):
         self._t_first_cmd: float | None = None
         self._t_end: float | None = None
         self._running = True
-        if self._mode == 'realtime':
-            if self._timer is not None:
-                self._timer.cancel()
-                self.destroy_timer(self._timer)
-            self._timer = self.create_timer(scenario.sample_time_s, self._on_tick,
-                                            clock=self._steady)
+        self._armed = False
+        if self._timer is not None:
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = None
         self.get_logger().info(
             f'episode {self._episode}: scenario {scenario.name!r} seed {scenario.seed} '
             f'{scenario.steps} steps of {scenario.sample_time_s} s, mode {self._mode}')
@@ -368,13 +368,20 @@ class PlantNode(Node):
         first_answer = t_ns > self._cmd_stamp_ns
         if sent is not None and first_answer:
             now = time.perf_counter()
-            self._latency_s.append(now - sent)
             if self._t_first_cmd is None:
-                self._t_first_cmd = now
+                self._t_first_cmd = now  # sample 0 waits for the graph to start: not counted
+            else:
+                self._latency_s.append(now - sent)
         self._cmd_torque, self._cmd_stamp_ns = torque, t_ns
         self._cmd_wall = time.monotonic()
         if self._mode == 'lockstep' and t_ns == self._stamp_ns:
             self._advance(torque)
+        elif self._mode == 'realtime' and not self._armed:
+            # The controller answered sample 0: the wall clock starts now (like a robot held
+            # upright until its controller runs), one period after sample 0.
+            self._armed = True
+            self._timer = self.create_timer(self._scenario.sample_time_s, self._on_tick,
+                                            clock=self._steady)
 
     def _on_tick(self) -> None:
         if not self._running:
@@ -391,7 +398,7 @@ class PlantNode(Node):
         self._advance(torque)
 
     def _on_resend_check(self) -> None:
-        if not self._running:
+        if not self._running or self._armed:
             return
         period = float(self.get_parameter('resend_period_s').value)
         if time.monotonic() - self._last_progress > period:

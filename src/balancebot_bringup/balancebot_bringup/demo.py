@@ -1,0 +1,163 @@
+"""``make demo``: the multi-process graph per scenario, recorded, then a report.
+
+``python -m balancebot_bringup.demo --controller mjaya-dflc --scenarios case1 case2 --mode lockstep
+--out results/demo`` runs, for each scenario, the MULTI-PROCESS graph (every node its own process,
+:class:`balancebot_bringup.runners.MultiProcessRunner`) for one episode, records a rosbag2 of the
+graph topics (out/bags/<scenario>_<controller>), rebuilds the trajectory from the bag, computes the
+metrics (balancebot_tuner.metrics), draws the figures and writes out/report.md and
+out/summary.json (metrics per case, bag paths, real-time factor, graph-vs-core check). In lockstep
+mode the same episode is also run by the core runner (balancebot_tuner.episode.run_episode) and the
+largest state difference is reported: the graph must reproduce it.
+
+Controller fallbacks are stated in the report: ``mjaya-dflc`` without a tuned learning-rate file
+runs the DFLC default rates; if a fuzzy graph cannot run, LQR runs instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from balancebot_bringup.graph import CONTROLLERS, MODES, config_from_settings
+
+
+def _core_difference(traj: Any, controller: str) -> dict[str, Any]:
+    """Run the same episode with the core runner; max |state| and |u| differences."""
+    from balancebot_tuner.episode import run_episode
+
+    core = run_episode(traj.scenario, controller, seed=int(traj.scenario.seed))
+    n = min(len(core), len(traj))
+    return {
+        'rows_graph': len(traj), 'rows_core': len(core),
+        'max_abs_state_diff': float(np.max(np.abs(core.state[:n] - traj.state[:n]))),
+        'max_abs_cmd_diff': float(np.nanmax(np.abs(core.torque_cmd_nm[:n]
+                                                   - traj.torque_cmd_nm[:n]))),
+    }, core
+
+
+def run_case(controller: str, scenario: str, mode: str, out: Path, *, seed: int | None,
+             timeout_s: float, runner: str = 'multi') -> dict[str, Any]:
+    """One scenario: graph run + bag + metrics + figures (see module docstring)."""
+    from balancebot_tuner.metrics import episode_metrics
+
+    from balancebot_bringup.report import figures, trajectory_from_bag
+    from balancebot_bringup.runners import run_graph
+
+    config = config_from_settings(controller=controller, scenario=scenario, mode=mode,
+                                  seed=seed, source='sim')
+    bag = out / 'bags' / f'{Path(scenario).stem}_{controller}'
+    if bag.exists():
+        shutil.rmtree(bag)
+    result = run_graph(config, runner=runner, bag=bag, timeout_s=timeout_s,
+                       log_dir=out / 'logs' / f'{Path(scenario).stem}_{controller}')
+    status = result['status']
+    if status.get('state') not in ('finished', 'fallen'):
+        msg = f'{scenario}: the episode did not finish within {timeout_s} s (status {status})'
+        raise RuntimeError(msg)
+    traj = trajectory_from_bag(bag, controller_name=f'{controller} (graph)')
+    metrics = episode_metrics(traj)
+    trajs = {f'{controller} (graph)': traj}
+    check = None
+    if mode == 'lockstep':
+        from balancebot_bringup.graph import resolve_controller
+
+        check, core = _core_difference(traj, resolve_controller(controller)[0])
+        trajs[f'{controller} (core runner)'] = core
+    case = Path(scenario).stem
+    figs = figures(trajs, out / 'figures', case)
+    wall = status.get('wall_s') or result['wall_s']
+    sim_t = float(traj.t_s[-1]) if len(traj) else 0.0
+    return {
+        'bag': str(bag), 'metrics': metrics, 'figures': [str(f) for f in figs],
+        'episode': {k: status.get(k) for k in ('state', 'k', 't_s', 'fallen', 'fall_time_s',
+                                                'seed', 'resends', 'command_timeouts')},
+        'wall_s': wall, 'real_time_factor': sim_t / wall if wall else None,
+        'latency_ms': status.get('latency_ms'), 'graph_vs_core': check,
+        'recorded': result.get('recorded'), 'note': result.get('note'),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the demo (exit 1 when a case failed)."""
+    from balancebot_bringup.graph import graph_note
+    from balancebot_bringup.report import write_report
+
+    ap = argparse.ArgumentParser(description='Multi-process graph demo: bags + report.')
+    ap.add_argument('--controller', choices=CONTROLLERS, default='mjaya-dflc')
+    ap.add_argument('--scenarios', nargs='+', default=['case1', 'case2'])
+    ap.add_argument('--mode', choices=MODES, default='lockstep')
+    ap.add_argument('--seed', type=int, default=None)
+    ap.add_argument('--runner', choices=('multi', 'one'), default='multi')
+    ap.add_argument('--timeout', type=float, default=600.0, help='per case, s')
+    ap.add_argument('--out', default='results/demo')
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    controller = args.controller
+    notes = []
+    note = graph_note(config_from_settings(controller=controller, source='sim'))
+    if note:
+        notes.append(note)
+    cases: dict[str, Any] = {}
+    failed: dict[str, str] = {}
+    t0 = time.perf_counter()
+    for scenario in args.scenarios:
+        print(f'demo: {scenario} with {controller} ({args.mode}, {args.runner}-process graph)',
+              flush=True)
+        try:
+            cases[Path(scenario).stem] = run_case(controller, scenario, args.mode, out,
+                                                  seed=args.seed, timeout_s=args.timeout,
+                                                  runner=args.runner)
+        except Exception as exc:
+            if controller in ('lqr', 'pid'):
+                failed[scenario] = str(exc)
+                continue
+            notes.append(f'{scenario}: {controller} graph failed ({exc}); LQR ran instead')
+            try:
+                cases[Path(scenario).stem] = run_case('lqr', scenario, args.mode, out,
+                                                      seed=args.seed, timeout_s=args.timeout,
+                                                      runner=args.runner)
+            except Exception as exc2:
+                failed[scenario] = str(exc2)
+    for case, v in cases.items():
+        chk = v.get('graph_vs_core')
+        if chk is not None:
+            v['graph_vs_core_text'] = (f"max |state diff| {chk['max_abs_state_diff']:.3g}, "
+                                       f"max |u diff| {chk['max_abs_cmd_diff']:.3g} N*m")
+        del case
+    title = f'balancebot demo: {controller}, {args.mode} multi-process graph'
+    notes.append(f'Graph: {args.runner}-process, mode {args.mode}; bags under {out / "bags"}; '
+                 'metrics from the bags (true state from /plant/ground_truth).')
+    report_cases = {c: {**v, 'graph_vs_core': v.get('graph_vs_core_text')}
+                    for c, v in cases.items()}
+    report = write_report(report_cases, out, title, notes)
+    summary = {
+        'controller': controller, 'mode': args.mode, 'runner': args.runner,
+        'notes': notes, 'cases': cases, 'failed': failed,
+        'total_wall_s': time.perf_counter() - t0,
+    }
+    summary_path = out / 'summary.json'
+    summary_path.write_text(json.dumps(summary, indent=2, default=str))
+    for c, v in cases.items():
+        m = v['metrics']
+        print(f"demo: {c}: tilt RMSE {m['tilt_rmse_deg']:.3f} deg, fell {m['fell']}, "
+              f"RTF {v['real_time_factor']:.2f}, bag {v['bag']}")
+    for n in notes:
+        print(f'demo: note: {n}')
+    print(f'demo: report {report}\ndemo: summary {summary_path}')
+    if failed:
+        print(f'demo: FAILED cases: {failed}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""The ONE description of the balancebot node graph, used by every runner and the launch files.
+
+:func:`build_graph` turns a :class:`GraphConfig` (source sim|serial, mode lockstep|realtime,
+controller, scenario, seed, serial port) into a list of :class:`NodeSpec`: package, executable,
+node name, parameters (the packages' ``config/*.yaml`` merged with the graph's overrides),
+remappings and the node class for the one-process runner. Consumers:
+
+* :class:`balancebot_bringup.runners.OneProcessRunner` (all nodes in one executor),
+* :class:`balancebot_bringup.runners.MultiProcessRunner` (one process per node, from install/),
+* ``launch/*.launch.py`` (``launch_ros.actions.Node`` per spec, full ROS 2 installs).
+
+Controllers: ``lqr``/``pid`` -> ``classical`` node; ``dflc``, ``dflc-literal``, ``t1fnn``,
+``fcmac``, ``mjaya-dflc`` -> ``tilt_dflc`` + ``wheel_dflc`` + ``fusion`` (``mjaya-dflc`` = learner
+dflc with the tuned learning rates file, or the default rates with a note when it is absent).
+``extra_nodes`` appends nodes (e.g. a tuner node) to the same graph. No rclpy in here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+SOURCES = ('sim', 'serial')
+MODES = ('lockstep', 'realtime')
+FUZZY = ('dflc', 'dflc-literal', 'mjaya-dflc', 't1fnn', 'fcmac')
+CLASSICAL = ('lqr', 'pid')
+CONTROLLERS = FUZZY + CLASSICAL
+#: Topics recorded by default (the plant-only ones are skipped for source=serial).
+GRAPH_TOPICS = ('/clock', 'imu/data_raw', 'imu/data', 'joint_states', 'u_theta', 'u_x',
+                'wheel_torque_cmd', 'plant/ground_truth', 'plant/applied_torque',
+                'plant/episode_status')
+
+
+class GraphError(ValueError):
+    """An invalid graph setting (the message names it)."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph: how to start it in a process, in one process, or from launch."""
+
+    name: str
+    package: str
+    executable: str
+    factory: str
+    parameters: dict[str, Any] = field(default_factory=dict)
+    remappings: tuple[tuple[str, str], ...] = ()
+    factory_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def node_class(self) -> Any:
+        """Import the node class named by ``factory`` (``module:Class``)."""
+        module, cls = self.factory.split(':')
+        return getattr(importlib.import_module(module), cls)
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Graph-level settings (bringup.yaml ``graph`` section, CLI flags, make variables)."""
+
+    source: str = 'sim'
+    mode: str = 'lockstep'
+    controller: str = 'mjaya-dflc'
+    scenario: str = 'case1'
+    seed: int = -1
+    port: str = '/dev/ttyACM0'
+    duration_s: float = 0.0
+    initial_tilt_deg: float | None = None
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def check(self) -> GraphConfig:
+        """Validate the settings; returns self (raises :class:`GraphError`)."""
+        if self.source not in SOURCES:
+            msg = f'graph source must be one of {SOURCES}, got {self.source!r}'
+            raise GraphError(msg)
+        if self.mode not in MODES:
+            msg = f'graph mode must be one of {MODES}, got {self.mode!r}'
+            raise GraphError(msg)
+        if self.controller not in CONTROLLERS:
+            msg = f'graph controller must be one of {CONTROLLERS}, got {self.controller!r}'
+            raise GraphError(msg)
+        if self.source == 'serial' and self.mode == 'lockstep':
+            msg = 'graph source serial runs in real time only (mode realtime), got lockstep'
+            raise GraphError(msg)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < -1:
+            msg = f'graph seed must be an integer >= -1, got {self.seed!r}'
+            raise GraphError(msg)
+        return self
+
+
+def package_config_dir(package: str) -> Path:
+    """``share/<package>/config`` of the install, else the source tree's ``config``."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            share = Path(get_package_share_directory(package)) / 'config'
+            if share.is_dir() and any(share.glob('*.yaml')):
+                return share
+        except PackageNotFoundError:
+            pass
+    except ImportError:
+        pass
+    module = importlib.import_module(package)
+    return Path(module.__file__).resolve().parents[1] / 'config'
+
+
+def load_package_parameters(package: str) -> dict[str, dict[str, Any]]:
+    """``{node_name: parameters}`` from the ``ros__parameters`` of ``package``'s config/*.yaml."""
+    out: dict[str, dict[str, Any]] = {}
+    directory = package_config_dir(package)
+    for path in sorted(directory.glob('*.yaml')):
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            msg = f'cannot read {path}: {exc}'
+            raise GraphError(msg) from None
+        if not isinstance(data, dict):
+            continue
+        for node, section in data.items():
+            if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
+                out.setdefault(str(node), {}).update(section['ros__parameters'])
+    return out
+
+
+def load_bringup_settings() -> dict[str, Any]:
+    """The ``graph`` and ``recorder`` sections of balancebot_bringup's config/bringup.yaml."""
+    path = package_config_dir('balancebot_bringup') / 'bringup.yaml'
+    try:
+        return yaml.safe_load(path.read_text()) or {}
+    except OSError:
+        return {}
+    except yaml.YAMLError as exc:
+        msg = f'cannot read {path}: {exc}'
+        raise GraphError(msg) from None
+
+
+def config_from_settings(**overrides: Any) -> GraphConfig:
+    """GraphConfig from bringup.yaml's ``graph`` section, ``overrides`` (not None) on top."""
+    settings = dict(load_bringup_settings().get('graph') or {})
+    names = {f.name for f in dataclasses.fields(GraphConfig)}
+    unknown = sorted(set(settings) - names - {'lockstep', 'realtime'})
+    if unknown:
+        msg = f'bringup.yaml graph: unknown key(s) {unknown}'
+        raise GraphError(msg)
+    values = {k: v for k, v in settings.items() if k in names}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return GraphConfig(**values).check()
+
+
+def resolve_controller(name: str) -> tuple[str, dict[str, Any], str]:
+    """Controller name -> (effective name, branch options, note for the report).
+
+    ``mjaya-dflc`` uses the tuned learning rates file when it exists, else the DFLC defaults;
+    when the fuzzy core itself is missing, LQR stands in. The note says what actually runs.
+    """
+    if name in CLASSICAL:
+        return name, {}, ''
+    try:
+        learning = importlib.import_module('balancebot_control.learning')
+    except ImportError as exc:
+        return 'lqr', {}, f'{name} unavailable ({exc}): LQR runs instead'
+    if name != 'mjaya-dflc':
+        return name, {'learner': name}, ''
+    tuned = Path(learning.TUNED_ETA_FILE)
+    if tuned.is_file():
+        return name, {'learner': 'dflc', 'eta_file': str(tuned)}, ''
+    return name, {'learner': 'dflc', 'eta_file': ''}, (
+        f'mjaya-dflc: no tuned learning rates ({tuned} absent): DFLC with the default '
+        'learning rates runs (untuned)')
+
+
+def scenario_sample_time(scenario: str) -> float:
+    """Ts of a scenario (s), for the bit-exact stamp grid of the simulated plant."""
+    from balancebot_sim.scenario import load_scenario
+
+    return float(load_scenario(scenario).sample_time_s)
+
+
+def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpec, ...] = (),
+                ) -> list[NodeSpec]:
+    """The node list of the graph for ``config`` (see module docstring)."""
+    config.check()
+    params = load_package_parameters('balancebot_sim')
+    params.update(load_package_parameters('balancebot_control'))
+    settings = load_bringup_settings().get('graph') or {}
+    mode_settings = dict(settings.get(config.mode) or {})
+
+    def p(node: str, **values: Any) -> dict[str, Any]:
+        merged = dict(params.get(node, {}))
+        merged.update({k: v for k, v in values.items() if v is not None})
+        merged.update(config.overrides.get(node, {}))
+        return merged
+
+    common = {'scenario': config.scenario, 'seed': config.seed}
+    grid = scenario_sample_time(config.scenario) if config.source == 'sim' else 0.0
+    specs: list[NodeSpec] = []
+    if config.source == 'sim':
+        specs.append(NodeSpec(
+            'plant', 'balancebot_sim', 'plant', 'balancebot_sim.plant_node:PlantNode',
+            p('plant', mode=config.mode, duration_s=config.duration_s or None,
+              initial_tilt_deg=config.initial_tilt_deg,
+              command_timeout_s=mode_settings.get('plant_command_timeout_s'), **common)))
+    else:
+        bridge = load_package_parameters('balancebot_bridge').get('serial_bridge', {})
+        bridge = {**bridge, 'port': config.port, **config.overrides.get('serial_bridge', {})}
+        specs.append(NodeSpec('serial_bridge', 'balancebot_bridge', 'serial_bridge',
+                              'balancebot_bridge.bridge_node:SerialBridgeNode', bridge))
+    specs.append(NodeSpec('imu_filter', 'balancebot_control', 'imu_filter',
+                          'balancebot_control.imu_filter_node:ImuFilterNode',
+                          p('imu_filter', sample_grid_s=grid,
+                            max_age_s=None if config.source == 'sim'
+                            else mode_settings.get('imu_max_age_s'))))
+    effective, options, _note = resolve_controller(config.controller)
+    if effective in CLASSICAL:
+        specs.append(NodeSpec('classical', 'balancebot_control', 'classical',
+                              'balancebot_control.classical_node:ClassicalNode',
+                              p('classical', controller=effective, sample_grid_s=grid,
+                                **common)))
+    else:
+        for branch in ('tilt', 'wheel'):
+            name = f'{branch}_dflc'
+            specs.append(NodeSpec(name, 'balancebot_control', name,
+                                  'balancebot_control.branch_node:BranchNode',
+                                  p(name, branch=branch, **options, **common),
+                                  factory_kwargs={'branch': branch}))
+        specs.append(NodeSpec('fusion', 'balancebot_control', 'fusion',
+                              'balancebot_control.fusion_node:FusionNode',
+                              p('fusion', scenario=config.scenario,
+                                stale_timeout_s=mode_settings.get('fusion_stale_timeout_s'))))
+    specs.extend(extra_nodes)
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        msg = f'graph node names must be unique, got {names}'
+        raise GraphError(msg)
+    return specs
+
+
+def graph_note(config: GraphConfig) -> str:
+    """What actually runs for ``config.controller`` (empty when it runs as named)."""
+    return resolve_controller(config.controller)[2]
+
+
+def recorded_topics(config: GraphConfig) -> list[str]:
+    """Topics the recorder subscribes for ``config`` (bringup.yaml ``recorder.topics``)."""
+    settings = load_bringup_settings().get('recorder') or {}
+    topics = list(settings.get('topics') or GRAPH_TOPICS)
+    if config.source != 'sim':
+        topics = [t for t in topics if not t.startswith('plant/') and t != '/clock']
+    return topics
+
+
+def launch_node_kwargs(spec: NodeSpec) -> dict[str, Any]:
+    """Keyword arguments of ``launch_ros.actions.Node`` for one spec (used by the launch files)."""
+    return {
+        'package': spec.package,
+        'executable': spec.executable,
+        'name': spec.name,
+        'parameters': [dict(spec.parameters)],
+        'remappings': [tuple(r) for r in spec.remappings],
+        'output': 'screen',
+    }
+
+
+LAUNCH_ARGUMENTS = {
+    'source': 'sim | serial (serial replaces the plant by balancebot_bridge serial_bridge)',
+    'mode': 'lockstep | realtime',
+    'controller': ' | '.join(CONTROLLERS),
+    'scenario': 'scenario name or YAML path',
+    'seed': 'episode seed (-1: the scenario seed)',
+    'port': 'serial port of the board (source serial)',
+    'record': 'rosbag2 output directory; empty: no recording (uses ros2 bag record)',
+}
+
+
+def config_from_launch_values(values: dict[str, str]) -> GraphConfig:
+    """GraphConfig from resolved launch-argument strings (empty strings keep the defaults)."""
+    typed: dict[str, Any] = {k: v for k, v in values.items()
+                             if k in ('source', 'mode', 'controller', 'scenario', 'port') and v}
+    if values.get('seed'):
+        try:
+            typed['seed'] = int(values['seed'])
+        except ValueError:
+            msg = f'launch argument seed must be an integer, got {values["seed"]!r}'
+            raise GraphError(msg) from None
+    return config_from_settings(**typed)

@@ -1,0 +1,40 @@
+"""Full ROS 2 installs: ``ros2 launch balancebot_bringup balancebot.launch.py controller:=lqr``.
+
+Builds the graph from the one description (balancebot_bringup.graph.build_graph) with the same
+parameters as the pip-only runners; ``record:=<dir>`` adds ``ros2 bag record`` (mcap) of the
+graph topics.
+"""
+
+from balancebot_bringup.graph import (
+    LAUNCH_ARGUMENTS,
+    build_graph,
+    config_from_launch_values,
+    launch_node_kwargs,
+    recorded_topics,
+)
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+DEFAULTS = {'source': '', 'mode': '', 'controller': '', 'scenario': '', 'seed': '', 'port': '',
+            'record': ''}
+
+
+def _nodes(context, *args, **kwargs):
+    values = {k: LaunchConfiguration(k).perform(context) for k in LAUNCH_ARGUMENTS}
+    config = config_from_launch_values(values)
+    actions = [Node(**launch_node_kwargs(spec)) for spec in build_graph(config)]
+    if values.get('record'):
+        topics = [t if t.startswith('/') else '/' + t for t in recorded_topics(config)]
+        actions.append(ExecuteProcess(
+            cmd=['ros2', 'bag', 'record', '-s', 'mcap', '-o', values['record'], *topics],
+            output='screen'))
+    return actions
+
+
+def generate_launch_description():
+    """Launch arguments (empty = bringup.yaml defaults) and the graph's nodes."""
+    args = [DeclareLaunchArgument(k, default_value=DEFAULTS[k], description=d)
+            for k, d in LAUNCH_ARGUMENTS.items()]
+    return LaunchDescription([*args, OpaqueFunction(function=_nodes)])

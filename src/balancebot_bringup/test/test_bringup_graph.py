@@ -1,0 +1,182 @@
+"""The graph description, its config files and the launch files (no running ROS needed)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+import pytest
+from balancebot_bringup.graph import (
+    CONTROLLERS,
+    GraphConfig,
+    GraphError,
+    build_graph,
+    config_from_launch_values,
+    config_from_settings,
+    launch_node_kwargs,
+    load_package_parameters,
+    resolve_controller,
+)
+
+LAUNCH_DIR = Path(__file__).resolve().parents[1] / 'launch'
+
+
+@pytest.mark.parametrize('controller', CONTROLLERS)
+def test_graph_nodes_per_controller(controller):
+    specs = build_graph(GraphConfig(controller=controller))
+    names = [s.name for s in specs]
+    assert names[:2] == ['plant', 'imu_filter']
+    if controller in ('lqr', 'pid'):
+        assert names[2:] == ['classical']
+        assert specs[2].parameters['controller'] == controller
+    else:
+        assert names[2:] == ['tilt_dflc', 'wheel_dflc', 'fusion']
+        tilt, wheel = specs[2], specs[3]
+        assert (tilt.parameters['branch'], wheel.parameters['branch']) == ('tilt', 'wheel')
+        assert tilt.parameters['learner'] == ('dflc' if controller == 'mjaya-dflc'
+                                              else controller)
+    for spec in specs:
+        assert spec.node_class().__name__.endswith('Node')
+
+
+def test_graph_parameters_come_from_the_package_yaml_with_graph_overrides():
+    control = load_package_parameters('balancebot_control')
+    assert control['imu_filter']['q_angle'] == 0.001
+    specs = {s.name: s for s in build_graph(GraphConfig(controller='dflc', scenario='case2',
+                                                        seed=7, mode='realtime'))}
+    assert specs['plant'].parameters['mode'] == 'realtime'
+    assert specs['plant'].parameters['scenario'] == 'case2'
+    assert specs['plant'].parameters['seed'] == 7
+    assert specs['tilt_dflc'].parameters['seed'] == 7
+    assert specs['imu_filter'].parameters['q_angle'] == 0.001
+    assert specs['imu_filter'].parameters['sample_grid_s'] == 0.01
+    assert specs['fusion'].parameters['stale_timeout_s'] == 0.05  # bringup.yaml realtime
+
+
+def test_serial_source_swaps_the_plant_for_the_bridge():
+    specs = build_graph(GraphConfig(source='serial', mode='realtime', controller='lqr',
+                                    port='/dev/ttyUSB3'))
+    assert specs[0].name == 'serial_bridge'
+    assert (specs[0].package, specs[0].executable) == ('balancebot_bridge', 'serial_bridge')
+    assert specs[0].parameters['port'] == '/dev/ttyUSB3'
+    assert all(s.name != 'plant' for s in specs)
+    imu = next(s for s in specs if s.name == 'imu_filter')
+    assert imu.parameters['sample_grid_s'] == 0.0  # hardware stamps are used as they are
+
+
+@pytest.mark.parametrize(('kwargs', 'match'), [
+    ({'source': 'usb'}, 'graph source'),
+    ({'mode': 'fast'}, 'graph mode'),
+    ({'controller': 'mpc'}, 'graph controller'),
+    ({'source': 'serial', 'mode': 'lockstep'}, 'real time only'),
+    ({'seed': -5}, 'graph seed'),
+])
+def test_graph_config_errors_name_the_setting(kwargs, match):
+    with pytest.raises(GraphError, match=match):
+        GraphConfig(**kwargs).check()
+
+
+def test_extra_nodes_join_the_graph_and_names_stay_unique():
+    from balancebot_bringup.graph import NodeSpec
+
+    tuner = NodeSpec('tuner', 'balancebot_tuner', 'tuner', 'balancebot_tuner.node:TunerNode')
+    specs = build_graph(GraphConfig(controller='dflc'), extra_nodes=[tuner])
+    assert specs[-1].name == 'tuner'
+    with pytest.raises(GraphError, match='unique'):
+        build_graph(GraphConfig(controller='dflc'),
+                    extra_nodes=[NodeSpec('fusion', 'x', 'y', 'm:C')])
+
+
+def test_mjaya_without_tuned_rates_says_what_runs(monkeypatch, tmp_path):
+    from balancebot_control import learning
+
+    monkeypatch.setattr(learning, 'TUNED_ETA_FILE', tmp_path / 'absent.yaml')
+    name, options, note = resolve_controller('mjaya-dflc')
+    assert (name, options['learner'], options['eta_file']) == ('mjaya-dflc', 'dflc', '')
+    assert 'default learning rates' in note
+    tuned = tmp_path / 'tuned.yaml'
+    tuned.write_text('x: 1\n')
+    monkeypatch.setattr(learning, 'TUNED_ETA_FILE', tuned)
+    assert resolve_controller('mjaya-dflc') == ('mjaya-dflc',
+                                                {'learner': 'dflc', 'eta_file': str(tuned)}, '')
+
+
+def test_settings_and_launch_values():
+    assert config_from_settings().controller == 'mjaya-dflc'
+    cfg = config_from_launch_values({'controller': 'lqr', 'seed': '4', 'mode': ''})
+    assert (cfg.controller, cfg.seed, cfg.mode) == ('lqr', 4, 'lockstep')
+    with pytest.raises(GraphError, match='seed'):
+        config_from_launch_values({'seed': 'x'})
+
+
+class _Recorder:
+    """Stands in for a launch action class: remembers its keyword arguments."""
+
+    def __init__(self, *args, **kwargs):
+        self.args = args
+        self.kwargs = kwargs
+
+
+def _fake_launch(monkeypatch, values):
+    launch = types.ModuleType('launch')
+    launch.LaunchDescription = list
+    actions = types.ModuleType('launch.actions')
+    actions.DeclareLaunchArgument = type('DeclareLaunchArgument', (_Recorder,), {})
+    actions.ExecuteProcess = type('ExecuteProcess', (_Recorder,), {})
+    actions.OpaqueFunction = type('OpaqueFunction', (_Recorder,), {})
+    subs = types.ModuleType('launch.substitutions')
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return values.get(self.name, '')
+
+    subs.LaunchConfiguration = LaunchConfiguration
+    launch_ros = types.ModuleType('launch_ros')
+    ros_actions = types.ModuleType('launch_ros.actions')
+    ros_actions.Node = type('Node', (_Recorder,), {})
+    for name, mod in {'launch': launch, 'launch.actions': actions,
+                      'launch.substitutions': subs, 'launch_ros': launch_ros,
+                      'launch_ros.actions': ros_actions}.items():
+        monkeypatch.setitem(sys.modules, name, mod)
+
+
+def _load_launch(path):
+    spec = importlib.util.spec_from_file_location(path.stem.replace('.', '_'), path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize(('filename', 'values', 'config'), [
+    ('balancebot.launch.py', {'controller': 'dflc', 'scenario': 'case2'},
+     GraphConfig(controller='dflc', scenario='case2')),
+    ('balancebot.launch.py', {'controller': 'lqr', 'mode': 'realtime'},
+     GraphConfig(controller='lqr', mode='realtime')),
+    ('robot.launch.py', {'controller': 'lqr', 'port': '/dev/ttyACM1'},
+     GraphConfig(controller='lqr', source='serial', mode='realtime', port='/dev/ttyACM1')),
+])
+def test_launch_files_build_the_same_graph_as_the_description(monkeypatch, filename, values,
+                                                              config):
+    _fake_launch(monkeypatch, values)
+    module = _load_launch(LAUNCH_DIR / filename)
+    description = module.generate_launch_description()
+    opaque = description[-1]
+    nodes = opaque.kwargs['function'](None)
+    expected = [launch_node_kwargs(s) for s in build_graph(config)]
+    assert [n.kwargs for n in nodes if type(n).__name__ == 'Node'] == expected
+
+
+def test_launch_record_argument_adds_ros2_bag_record(monkeypatch):
+    _fake_launch(monkeypatch, {'controller': 'lqr', 'record': '/tmp/bag'})
+    module = _load_launch(LAUNCH_DIR / 'balancebot.launch.py')
+    actions = module.generate_launch_description()[-1].kwargs['function'](None)
+    rec = [a for a in actions if type(a).__name__ == 'ExecuteProcess']
+    assert len(rec) == 1
+    cmd = rec[0].kwargs['cmd']
+    assert cmd[:6] == ['ros2', 'bag', 'record', '-s', 'mcap', '-o']
+    assert '/wheel_torque_cmd' in cmd

@@ -1,0 +1,142 @@
+"""ROS 2 ``fusion`` node: ``u_theta`` + ``u_x`` -> ``wheel_torque_cmd`` (eq 4, safety cutoffs).
+
+Pairs the two branch outputs and the filtered tilt (``imu/data``) by stamp and runs
+:class:`balancebot_control.fusion.TorqueFusion` (the same core as the two-branch controller):
+``u = sat(alpha u_theta + (1 - alpha) u_x)``, latched zero torque once ``|theta|`` exceeds the fall
+cutoff. Stale-input cutoff: when a sample's inputs stay incomplete for ``stale_timeout_s`` (wall
+clock), zero torque is published for it (a branch died or lags); ``~/reset`` clears the latch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
+
+from balancebot_control.fusion import FusionError, TorqueFusion
+from balancebot_control.learning import ALPHA
+from balancebot_control.ros_conversions import (
+    PairedInputs,
+    command_qos,
+    descriptor,
+    float_descriptor,
+    imu_pitch,
+    load_node_scenario,
+    make_wrench,
+    run_node,
+    stamp_key,
+    steady_clock,
+    wrench_torque,
+)
+
+
+class FusionNode(Node):
+    """Eq 4 fusion with saturation, fall and stale-input cutoffs (see module docstring)."""
+
+    def __init__(self, node_name: str = 'fusion', **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self.declare_parameter('scenario', 'case1', descriptor(
+            'Scenario name or file: default torque limit and fall cutoff.', read_only=True))
+        scenario = load_node_scenario(str(self.get_parameter('scenario').value), -1)
+        self.declare_parameter('alpha', ALPHA, float_descriptor(
+            'Fusion coefficient of eq 4 (share of the tilt branch).', 0.0, 1.0))
+        self.declare_parameter('torque_limit_nm', float(scenario.actuator.torque_limit_nm),
+                               float_descriptor('Saturation of the fused command, N*m.',
+                                                1e-6, 100.0))
+        self.declare_parameter('fall_cutoff_deg', float(scenario.fall_limit_deg),
+                               float_descriptor('|theta| beyond which the torque is cut to zero '
+                                                '(latched until ~/reset), deg.', 0.1, 180.0))
+        self.declare_parameter('stale_timeout_s', 0.1, float_descriptor(
+            'Publish zero torque for a sample whose inputs stay incomplete this long (wall '
+            'clock), s.', 0.001, 600.0))
+        self.core = TorqueFusion(float(self.get_parameter('alpha').value),
+                                 float(self.get_parameter('torque_limit_nm').value),
+                                 math.radians(float(self.get_parameter('fall_cutoff_deg').value)))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.stale_cutoffs = 0
+        self._pub = self.create_publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
+        self._pairs = PairedInputs(('u_theta', 'u_x', 'imu'), self._compute, self._pub.publish,
+                                   self._warn, on_restart=self.core.reset)
+        qos = command_qos()
+        self._subs = [
+            self.create_subscription(WrenchStamped, 'u_theta',
+                                     lambda m: self._on_u('u_theta', m), qos),
+            self.create_subscription(WrenchStamped, 'u_x', lambda m: self._on_u('u_x', m), qos),
+            self.create_subscription(Imu, 'imu/data', self._on_imu, qos_profile_sensor_data),
+        ]
+        self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
+        period = min(0.05, 0.5 * float(self.get_parameter('stale_timeout_s').value))
+        self._timer = self.create_timer(period, self._on_stale_check, clock=steady_clock())
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        values = {p.name: p.value for p in params}
+        try:
+            probe = TorqueFusion(
+                float(values.get('alpha', self.core.alpha)),
+                float(values.get('torque_limit_nm', self.core.torque_limit_nm)),
+                math.radians(float(values.get('fall_cutoff_deg',
+                                              math.degrees(self.core.fall_cutoff_rad)))))
+        except (FusionError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.core.set_alpha(probe.alpha)
+        self.core.set_torque_limit(probe.torque_limit_nm)
+        self.core.set_fall_cutoff(probe.fall_cutoff_rad)
+        return SetParametersResult(successful=True)
+
+    def _warn(self, text: str) -> None:
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
+
+    def _on_u(self, slot: str, msg: WrenchStamped) -> None:
+        u = wrench_torque(msg)
+        if not math.isfinite(u):
+            self._warn(f'{slot}: non-finite torque {u!r} skipped')
+            return
+        self._pairs.offer(slot, stamp_key(msg.header), u)
+
+    def _on_imu(self, msg: Imu) -> None:
+        self._pairs.offer('imu', stamp_key(msg.header), imu_pitch(msg)[0])
+
+    def _compute(self, key: int, parts: dict[str, Any]) -> WrenchStamped:
+        was_fallen = self.core.fallen
+        u = self.core.fuse(parts['u_theta'], parts['u_x'], parts['imu'])
+        if self.core.fallen and not was_fallen:
+            self.get_logger().warning(
+                f'|theta| = {math.degrees(abs(parts["imu"])):.1f} deg beyond the fall cutoff: '
+                'torque cut to zero until ~/reset')
+        return make_wrench(key, u)
+
+    def _on_stale_check(self) -> None:
+        if self._pairs.first_key is None:
+            return  # no answer yet this episode: nodes still starting, nothing went stale
+        timeout = float(self.get_parameter('stale_timeout_s').value)
+        expired = self._pairs.expired(timeout)
+        if not expired:
+            return
+        key = expired[-1]
+        self.stale_cutoffs += 1
+        self._warn(f'inputs for the sample stamped {key * 1e-9:.3f} s incomplete after '
+                   f'{timeout} s: publishing zero torque')
+        self._pairs.answer(key, make_wrench(key, 0.0))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        del request
+        self.core.reset()
+        self._pairs.reset()
+        response.success = True
+        response.message = 'fusion reset (fall latch cleared)'
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run balancebot_control fusion``."""
+    run_node(FusionNode, args)
+
+
+if __name__ == '__main__':
+    main()

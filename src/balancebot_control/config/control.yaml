@@ -1,0 +1,39 @@
+# balancebot_control node parameters, keyed by node name. Learning rates and branch gains are NOT set
+# here: their defaults come from the core presets (learning.py, data/default_eta.yaml or eta_file),
+# so the graph runs exactly the controller the episode runner builds. Override them per run
+# (--ros-args -p eta_w:=...) or live (ros2 param set /tilt_dflc eta_w 0.002).
+imu_filter:
+  ros__parameters:
+    filter: kalman
+    init_from_accel: true
+    q_angle: 0.001
+    q_bias: 0.003
+    r_measure: 0.03
+    constant_dt: 0.0       # 0: dt from header stamps
+    sample_grid_s: 0.0     # the bringup sets Ts for the simulated plant (bit-exact dt)
+    input_timeout_s: 1.0
+tilt_dflc:
+  ros__parameters:
+    branch: tilt
+    learner: dflc
+    eta_file: ''
+    scenario: case1
+    seed: -1
+wheel_dflc:
+  ros__parameters:
+    branch: wheel
+    learner: dflc
+    eta_file: ''
+    scenario: case1
+    seed: -1
+fusion:
+  ros__parameters:
+    scenario: case1
+    alpha: 0.7
+    stale_timeout_s: 0.1
+classical:
+  ros__parameters:
+    controller: lqr
+    scenario: case1
+    seed: -1
+    sample_grid_s: 0.0

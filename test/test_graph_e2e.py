@@ -1,0 +1,100 @@
+"""End-to-end tests across processes: every node its own process from install/ (real DDS)."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from balancebot_bringup.graph import GraphConfig, build_graph
+from balancebot_bringup.runners import MultiProcessRunner, RunnerError, run_graph
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.mark.slow
+def test_graph_multiprocess_lockstep_balances_case1_exactly_like_the_core(tmp_path):
+    from balancebot_bringup.report import trajectory_from_bag
+    from balancebot_tuner.episode import run_episode
+    from balancebot_tuner.metrics import episode_metrics
+
+    bag = tmp_path / 'case1'
+    result = run_graph(GraphConfig(controller='dflc', scenario='case1'), runner='multi',
+                       bag=bag, timeout_s=240.0, log_dir=tmp_path / 'logs')
+    assert result['status']['state'] == 'finished', result
+    assert all(code == 0 for code in result['returncodes'].values()), result['returncodes']
+    traj = trajectory_from_bag(bag)
+    assert not traj.fallen and len(traj) == traj.scenario.steps
+    assert np.max(np.abs(np.degrees(traj.state[-100:, 2]))) < 10.0
+    metrics = episode_metrics(traj)
+    assert not metrics['fell']
+    core = run_episode(traj.scenario, 'dflc', seed=traj.scenario.seed)
+    np.testing.assert_array_equal(traj.torque_cmd_nm, core.torque_cmd_nm)
+    np.testing.assert_array_equal(traj.state, core.state)
+
+
+def _wait(runner, probe_ex, done, timeout_s):
+    from balancebot_bringup.testing import spin_until
+
+    return spin_until(probe_ex, lambda: done() or bool(runner.dead()), timeout_s) and done()
+
+
+@pytest.mark.slow
+def test_graph_killing_the_fusion_process_leaves_no_torque_applied(tmp_path):
+    from balancebot_bringup.testing import Probe, ros_context, spin_for, spin_until
+    from balancebot_control.ros_conversions import latched_qos
+    from balancebot_sim.plant_node import TRUTH_QOS
+    from geometry_msgs.msg import WrenchStamped
+    from std_msgs.msg import String
+
+    specs = build_graph(GraphConfig(controller='dflc', mode='realtime', duration_s=60.0,
+                                    initial_tilt_deg=4.0))
+    with ros_context() as (ctx, ex):
+        probe = Probe(ctx)
+        applied = probe.listen(WrenchStamped, 'plant/applied_torque', TRUTH_QOS)
+        status = probe.listen(String, 'plant/episode_status', latched_qos())
+        ex.add_node(probe.node)
+        runner = MultiProcessRunner(specs, log_dir=tmp_path / 'logs')
+        with runner:
+            assert _wait(runner, ex, lambda: sum(m.wrench.torque.y != 0.0 for m in applied)
+                         > 20, 120.0), {n: runner.log(n)[-500:] for n in runner.procs}
+            n_kill = len(applied)
+            runner.signal_node('fusion', signal.SIGKILL)
+            # Without torque the robot falls (the episode ends) or keeps running at zero torque.
+            spin_until(ex, lambda: len(applied) > n_kill + 100
+                       or (status and json.loads(status[-1].data)['state'] == 'fallen'), 30.0)
+            spin_for(ex, 0.3)
+            dead = runner.dead()
+            # Skip the samples that were still answered (in flight) or within the plant's
+            # command timeout (0.05 s = 5 samples) after the kill.
+            tail = [m.wrench.torque.y for m in applied[n_kill + 10:]]
+        assert dead == {'fusion': -signal.SIGKILL}
+        assert len(tail) >= 5
+        assert tail == [0.0] * len(tail)
+        assert json.loads(status[-1].data)['command_timeouts'] > 0
+    codes = runner.returncodes
+    assert all(codes[n] == 0 for n in codes if n != 'fusion'), codes
+
+
+def test_graph_runner_reports_a_node_that_dies(tmp_path):
+    config = GraphConfig(controller='lqr', duration_s=1.0,
+                         overrides={'classical': {'controller': 'mpc'}})
+    with pytest.raises(RunnerError, match='classical') as info:
+        run_graph(config, runner='multi', timeout_s=120.0, log_dir=tmp_path)
+    assert 'controller must be one of' in str(info.value)
+
+
+@pytest.mark.slow
+def test_graph_realtime_episode_runs_against_the_wall_clock(tmp_path):
+    result = run_graph(GraphConfig(controller='lqr', mode='realtime', duration_s=2.0),
+                       runner='multi', timeout_s=120.0, log_dir=tmp_path)
+    status = result['status']
+    assert status['state'] == 'finished' and not status['fallen']
+    assert status['k'] == 200
+    assert status['latency_ms']['n'] > 0
+    assert math.isfinite(status['latency_ms']['p50'])
