@@ -1,0 +1,245 @@
+"""Hardware-in-the-loop without hardware: the graph with serial_bridge against a simulated board.
+
+``python -m balancebot_bridge.hil --scenario case1`` (``make hil SCENARIO=case1``):
+
+1. starts :class:`balancebot_bridge.sim_board.SimBoard` (the plant core behind the serial
+   protocol) on a pseudo-terminal, in ``--mode lockstep`` (default: each step waits for the
+   graph's answer, the board time is the graph's /clock, results independent of the CPU load) or
+   ``--mode realtime`` (100 Hz on the wall clock, as the robot; late answers hold the PWM),
+2. starts the node graph of ``balancebot_bringup.graph`` with ``source: serial`` and the pty as
+   ``port`` through its multi-process runner (one process per node, as on the robot),
+3. runs one episode (the board holds the robot until the bridge has configured it, then releases
+   it; ``scenario.steps`` periods), stops the graph (the bridge sends PWM 0 on shutdown),
+4. prints ONE JSON object: the same fields as ``python -m balancebot_tuner.evaluate --json``
+   (metrics from the board's true states, one seed) plus ``link`` (the bridge's /diagnostics:
+   frames, CRC errors, dropped/duplicated seq, round-trip and control latency p50/p99) and
+   ``board`` (what the simulated board counted and injected).
+
+Options inject link faults (``--flip``, ``--drop``, ``--garbage``) to watch the loop cope.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any
+
+from balancebot_bridge.sim_board import LinkFaults, SimBoard
+
+PROG = 'hil'
+
+
+class HilError(RuntimeError):
+    """The HIL run could not start or did not complete (the message says why)."""
+
+
+def _diagnostics_listener(context: Any) -> tuple[Any, dict[str, str]]:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    node = Node('hil_monitor', context=context)
+    latest: dict[str, str] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith('serial_bridge'):
+                latest.clear()
+                latest.update({kv.key: kv.value for kv in status.values})
+                latest['_level'] = str(int.from_bytes(status.level, 'little')
+                                       if isinstance(status.level, bytes) else status.level)
+                latest['_message'] = status.message
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    return node, latest
+
+
+def _number(value: str) -> Any:
+    try:
+        f = float(value)
+    except ValueError:
+        return value
+    if math.isnan(f):
+        return None
+    return int(f) if f.is_integer() and 'e' not in value and '.' not in value else f
+
+
+def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: int | None = None,
+            *, runner: str = 'multi', tx_faults: LinkFaults | None = None,
+            rx_faults: LinkFaults | None = None, timeout_s: float = 120.0,
+            log_dir: str | None = None, fault_seed: int = 0,
+            bridge_overrides: dict[str, Any] | None = None, mode: str = 'realtime',
+            scenario_overrides: dict[str, Any] | None = None,
+            lockstep_timeout_s: float = 0.25) -> dict[str, Any]:
+    """Run one HIL episode; returns the JSON-ready result (module docstring)."""
+    import dataclasses
+
+    import numpy as np
+    import rclpy
+    from balancebot_bringup.graph import GraphConfig, build_graph, graph_note
+    from balancebot_bringup.runners import MultiProcessRunner, OneProcessRunner, wait_for_nodes
+    from balancebot_sim.scenario import load_scenario
+    from balancebot_tuner.metrics import (
+        DEFAULT_BAND_DEG,
+        DEFAULT_HOLD_S,
+        METRIC_NAMES,
+        aggregate,
+        episode_metrics,
+    )
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    scenario = load_scenario(scenario_name, scenario_overrides)
+    if seed is not None and seed >= 0:
+        scenario = dataclasses.replace(scenario, seed=int(seed))
+    if mode not in ('realtime', 'lockstep'):
+        msg = f'hil mode must be realtime or lockstep, got {mode!r}'
+        raise HilError(msg)
+    board = SimBoard(scenario, mode=mode, tx_faults=tx_faults, rx_faults=rx_faults,
+                     rng=np.random.default_rng(fault_seed), lockstep_timeout_s=lockstep_timeout_s)
+    bridge = {'port': board.port, 'reset_wait_s': 0.5,
+              'accel_range_g': scenario.sensors.accel_range_g,
+              'gyro_range_dps': scenario.sensors.gyro_range_dps,
+              'encoder_counts_per_rev': scenario.sensors.encoder_counts_per_rev,
+              'fall_limit_deg': float(scenario.fall_limit_deg),
+              **(bridge_overrides or {})}
+    overrides: dict[str, dict[str, Any]] = {'serial_bridge': bridge}
+    if mode == 'lockstep':
+        # The board steps once the answer arrived: time is the board's. The bridge stamps with
+        # it and publishes it on /clock; the other nodes run on that clock (use_sim_time).
+        bridge.update(stamp_source='board', publish_clock=True)
+        sim_time = {'use_sim_time': True}
+        overrides.update({name: dict(sim_time) for name in (
+            'imu_filter', 'classical', 'tilt_dflc', 'wheel_dflc')})
+        overrides['fusion'] = {**sim_time, 'stale_timeout_s': 2.0}
+    config = GraphConfig(source='serial', mode='realtime', controller=controller,
+                         scenario=scenario_name, seed=int(scenario.seed), port=board.port,
+                         overrides=overrides).check()
+    specs = build_graph(config)
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    monitor, latest = _diagnostics_listener(context)
+    executor.add_node(monitor)
+    graph: Any = (OneProcessRunner(specs) if runner == 'one'
+                  else MultiProcessRunner(specs, log_dir=log_dir))
+    t0 = time.perf_counter()
+    died: dict[str, int] = {}
+    board.start()
+    try:
+        if runner == 'one':
+            graph.start(context, executor)
+        else:
+            graph.start(wait_ready=lambda names: wait_for_nodes(monitor, executor, names, 60.0,
+                                                                graph.dead))
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not board.done.is_set():
+            executor.spin_once(timeout_sec=0.05)
+            died = graph.dead()
+            if died:
+                break
+        # One more diagnostics period so that the link figures cover the whole episode.
+        drain = time.monotonic() + 1.2
+        while time.monotonic() < drain and not died:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        if runner == 'one':
+            graph.stop()
+        else:
+            graph.stop()
+            executor.remove_node(monitor)
+        time.sleep(0.1)
+        board.stop()
+        monitor.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=context)
+    if died:
+        logs = {n: graph.log(n)[-1500:] for n in died} if runner != 'one' else {}
+        msg = f'node(s) died: {died}; logs: {logs}'
+        raise HilError(msg)
+    if not board.started.is_set():
+        msg = 'the bridge never configured the simulated board (no CONFIG received)'
+        raise HilError(msg)
+    if not board.done.is_set():
+        msg = (f'episode incomplete after {timeout_s} s: {board.k} of {board.max_steps} '
+               'periods')
+        raise HilError(msg)
+    traj = board.trajectory()
+    metrics = episode_metrics(traj, band_deg=DEFAULT_BAND_DEG, hold_s=DEFAULT_HOLD_S)
+    agg = aggregate([metrics])
+    out: dict[str, Any] = {
+        'controller': controller, 'scenario': scenario.name, 'seeds': 1,
+        'seed_list': [int(scenario.seed)], 'fell': agg['fell'],
+        'fall_seeds': [int(scenario.seed)] if metrics['fell'] else [],
+        'band_deg': float(DEFAULT_BAND_DEG), 'hold_s': float(DEFAULT_HOLD_S), 'options': {},
+    }
+    for key in METRIC_NAMES:
+        out[key] = agg[key]
+    out['step_time_us'] = None
+    out['step_time_p99_us'] = None
+    out['episode_wall_s'] = time.perf_counter() - t0
+    link = {k: _number(v) for k, v in latest.items() if not k.startswith('_')}
+    link['diagnostic_level'] = latest.get('_level')
+    link['diagnostic_message'] = latest.get('_message')
+    out['link'] = link
+    s = board.stats
+    out['board'] = {
+        'sensor_frames': s.sensor_frames, 'pwm_frames': s.pwm_frames,
+        'heartbeats': s.heartbeats, 'configs': s.configs,
+        'rx_rejected_frames': board.decoder.stats.rejected,
+        'rx_crc_errors': board.decoder.stats.crc_errors,
+        'watchdog_trips': s.watchdog_trips, 'tilt_trips': s.tilt_trips,
+        'late_commands': s.late_commands, 'hold_samples': board.hold_ticks,
+        'episode_frame_rate_hz': board.k / (board.done_wall - board.release_wall),
+        'injected': {'flipped_bytes': s.flipped_bytes, 'dropped_bytes': s.dropped_bytes,
+                     'garbage_bytes': s.garbage_bytes,
+                     'garbage_bursts_tx': s.garbage_bursts_tx,
+                     'delimiters_hit_tx': s.delimiters_hit_tx,
+                     'corrupted_frames_tx': s.corrupted_frames_tx,
+                     'corrupted_frames_rx': s.corrupted_frames_rx},
+    }
+    out['note'] = graph_note(config)
+    out['runner'] = runner
+    out['mode'] = mode
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """CLI of ``python -m balancebot_bridge.hil``."""
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument('--scenario', default='case1')
+    ap.add_argument('--controller', default='mjaya-dflc')
+    ap.add_argument('--seed', type=int, default=None)
+    ap.add_argument('--runner', choices=('multi', 'one'), default='multi')
+    ap.add_argument('--mode', choices=('realtime', 'lockstep'), default='lockstep',
+                    help='realtime: the board ticks at 1/Ts on the wall clock (late answers '
+                         'hold the previous PWM); lockstep: each step waits for the answer, '
+                         'the board time is published on /clock (load-independent)')
+    ap.add_argument('--flip', type=float, default=0.0, help='bit-flip probability per byte')
+    ap.add_argument('--drop', type=float, default=0.0, help='byte-drop probability')
+    ap.add_argument('--garbage', type=float, default=0.0,
+                    help='probability of a garbage burst before a frame')
+    ap.add_argument('--timeout', type=float, default=120.0)
+    ap.add_argument('--log-dir', default=None)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one HIL episode and print the JSON result (exit 1 on failure or a fall)."""
+    args = build_parser().parse_args(argv)
+    faults = LinkFaults(args.flip, args.drop, args.garbage)
+    try:
+        result = run_hil(args.scenario, args.controller, args.seed, runner=args.runner,
+                         tx_faults=faults, rx_faults=faults, timeout_s=args.timeout,
+                         log_dir=args.log_dir, mode=args.mode)
+    except Exception as exc:
+        print(f'{PROG}: error: {exc}', file=sys.stderr)
+        return 1
+    print(json.dumps(result, indent=2, default=str))
+    return 1 if result['fell'] else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""HIL balance test: the graph with serial_bridge in place of the plant balances case1.
+
+The bringup graph runs one process per node (`make hil SCENARIO=case1`) against the simulated
+board on a pty. Lockstep (each board step waits for the graph's answer, board time on /clock):
+the result does not depend on the CPU load of the machine; the real-time run is measured too.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip('rclpy')
+pytest.importorskip('balancebot_bringup.runners')
+
+from balancebot_bridge.hil import run_hil
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def test_hil_graph_balances_case1_through_the_serial_link() -> None:
+    result = run_hil('case1', 'mjaya-dflc', runner='multi', timeout_s=150.0, mode='lockstep')
+    print(json.dumps({k: result[k] for k in ('fell', 'tilt_rmse_deg', 'peak_after_impulse_deg',
+                                             'u_rms_nm', 'link', 'board')}, default=str))
+    assert result['fell'] == 0
+    assert result['tilt_rmse_deg']['n'] == 1 and result['tilt_rmse_deg']['mean'] < 5.0
+    link, board = result['link'], result['board']
+    assert link['sensor_frames'] >= 1000 and link['commands'] >= 1000
+    assert link['crc_errors'] == 0 and link['rejected_frames'] == 0
+    assert link['dropped_seq'] == 0 and link['unmatched_commands'] == 0
+    assert board['rx_rejected_frames'] == 0 and board['watchdog_trips'] == 0
+    assert link['rtt_ms_p50'] is not None and link['control_latency_ms_p99'] is not None
+    # The same JSON object as `python -m balancebot_tuner.evaluate --json`, plus link/board.
+    for key in ('controller', 'scenario', 'seeds', 'fell', 'tilt_rmse_deg', 'settling_time_s',
+                'effort_integral_nms', 'step_time_us', 'episode_wall_s'):
+        assert key in result

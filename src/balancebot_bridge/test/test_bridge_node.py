@@ -1,0 +1,258 @@
+"""serial_bridge node against the simulated board on a pty (real rclpy, own Context per test).
+
+Interface and scaling, torque -> PWM, host and board watchdogs, stop on shutdown, corrupted bytes
+on the link while the LQR graph balances, link cut (unplug and silence) with reconnect.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from balancebot_bridge.bridge_node import SerialBridgeNode  # noqa: E402
+from balancebot_bridge.sim_board import LinkFaults, SimBoard  # noqa: E402
+from balancebot_sim.scenario import load_scenario  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+from balancebot_bridge import motor_map  # noqa: E402
+
+pytestmark = pytest.mark.ros
+TS = 0.01
+
+
+class Env:
+    """A context + executor; nodes added by the test are destroyed at teardown."""
+
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes: list[Any] = []
+        self.boards: list[SimBoard] = []
+        self.runner: Any = None
+
+    def add(self, node: Any) -> Any:
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def spin_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if done():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return done()
+
+    def spin_for(self, seconds: float) -> None:
+        self.spin_until(lambda: False, seconds)
+
+    def close(self) -> None:
+        if self.runner is not None:
+            self.runner.stop()
+        for node in reversed(self.nodes):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        for board in self.boards:
+            board.stop()
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def env() -> Iterator[Env]:
+    e = Env()
+    try:
+        yield e
+    finally:
+        e.close()
+
+
+def bridge_params(board: SimBoard, **extra: Any) -> list[Parameter]:
+    values = {'port': board.port, 'reset_wait_s': 0.3, 'reconnect_period_s': 0.2,
+              'link_timeout_s': 0.3, 'diagnostics_period_s': 0.5, **extra}
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def start_board(env: Env, scenario: Any = None, **kwargs: Any) -> SimBoard:
+    board = SimBoard(scenario or load_scenario('case1'), **kwargs)
+    env.boards.append(board)
+    return board.start()
+
+
+def test_interface_scaling_and_torque_map(env: Env) -> None:
+    board = start_board(env, release_after=10**9)  # held at the initial state: a still sample
+    bridge = env.add(SerialBridgeNode(context=env.context,
+                                      parameter_overrides=bridge_params(board)))
+    probe = env.add(Node('probe', context=env.context))
+    imus: list[Imu] = []
+    joints: list[JointState] = []
+    probe.create_subscription(Imu, 'imu/data_raw', imus.append, qos_profile_sensor_data)
+    probe.create_subscription(JointState, 'joint_states', joints.append, qos_profile_sensor_data)
+    cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
+    assert env.spin_until(lambda: len(imus) >= 20 and len(joints) >= 20, 10.0)
+    sample = board.sim.sample
+    m = imus[-1]
+    assert m.header.frame_id == 'imu_link' and m.orientation_covariance[0] == -1.0
+    acc = [m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
+    gyr = [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+    # One LSB at +-4 g / +-500 deg/s.
+    np.testing.assert_allclose(acc, sample.accel_mps2, atol=9.80665 / 8192)
+    np.testing.assert_allclose(gyr, sample.gyro_radps, atol=math.radians(1 / 65.5))
+    j = joints[-1]
+    assert list(j.name) == ['left_wheel_joint', 'right_wheel_joint']
+    np.testing.assert_allclose(j.position, sample.wheel_angle_rad, atol=1e-12)
+    stamps = [i.header.stamp.sec + i.header.stamp.nanosec * 1e-9 for i in imus[-10:]]
+    np.testing.assert_allclose(np.diff(stamps), TS, atol=2e-3)  # board time, not arrival time
+
+    # A torque command stamped with the last sample reaches the board as the mapped PWM pair.
+    before = board.stats.pwm_frames
+    msg = WrenchStamped()
+    msg.header = imus[-1].header
+    msg.wrench.torque.y = 0.5
+    cmd.publish(msg)
+    assert env.spin_until(lambda: board.stats.pwm_frames > before, 5.0)
+    expected = motor_map.torque_to_pwm(0.5, (0.0, 0.0), motor_map.MotorParams())
+    assert board.pwm == expected
+    assert motor_map.pwm_to_torque(board.pwm, (0.0, 0.0), board.motor, False) == pytest.approx(
+        0.5, abs=2.0 / 235)
+    stats = bridge.link_statistics()
+    assert stats['unmatched_commands'] == 0 and stats['commands'] == 1
+    # Host watchdog: no further command -> PWM 0 sent after command_timeout_s (0.1 s).
+    assert env.spin_until(lambda: board.pwm == (0, 0), 5.0)
+    assert bridge.link_statistics()['stale_command_stops'] == 1
+    assert stats['crc_errors'] == 0 and stats['dropped_seq'] == 0
+
+
+def _lqr_graph(env: Env, board: SimBoard, **bridge_extra: Any) -> SerialBridgeNode:
+    """imu_filter + classical LQR of balancebot_bringup's graph, in this executor."""
+    graph = pytest.importorskip('balancebot_bringup.graph')
+    runners = pytest.importorskip('balancebot_bringup.runners')
+    specs = graph.build_graph(graph.GraphConfig(
+        source='serial', mode='realtime', controller='lqr', port=board.port,
+        overrides={'serial_bridge': {p.name: p.value for p in bridge_params(board,
+                                                                            **bridge_extra)}}))
+    env.runner = runners.OneProcessRunner(specs).start(env.context, env.executor)
+    return env.runner.nodes['serial_bridge']
+
+
+def _periods_driven_after_last_command(board: SimBoard, t_last: float) -> int:
+    """Board periods that still applied a non-zero PWM although the last command was before."""
+    return sum(1 for t, pwm in zip(board.tick_wall, board.applied_pwm_log, strict=False)
+               if t > t_last and pwm != (0, 0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('seed', [0, 1])
+def test_corrupted_link_keeps_balancing(seed: int) -> None:
+    """The graph (one process per node, LQR) balances case1 while the pty corrupts bytes.
+
+    Lockstep board (a lost frame or command: the previous PWM is held for that period after
+    50 ms of waiting), so that the outcome depends on the link faults, not on the CPU load of
+    this shared machine (real-time figures: docs/serial-protocol.md).
+    """
+    hil = pytest.importorskip('balancebot_bridge.hil')
+    pytest.importorskip('balancebot_bringup.runners')
+    # Per 38-byte sensor frame: 3.8 % hit by a bit flip, 1.9 % lose a byte, 2 % get a garbage
+    # burst glued in front (which also costs that frame): ~8 % of the frames, both directions.
+    faults = LinkFaults(bit_flip_per_byte=1e-3, drop_per_byte=5e-4, garbage_per_frame=0.02)
+    result = hil.run_hil('case1', 'lqr', seed, tx_faults=faults, rx_faults=faults,
+                         fault_seed=100 + seed, timeout_s=150.0, mode='lockstep',
+                         lockstep_timeout_s=0.05)
+    link, board = result['link'], result['board']
+    inj = board['injected']
+    print(f'seed {seed}: injected board->host {inj["corrupted_frames_tx"]} frames + '
+          f'{inj["garbage_bursts_tx"]} garbage bursts, host->board {inj["corrupted_frames_rx"]} '
+          f'frames; bridge rejected {link["rejected_frames"]} (crc {link["crc_errors"]}), '
+          f'dropped seq {link["dropped_seq"]}; board rejected {board["rx_rejected_frames"]}; '
+          f'late commands {board["late_commands"]}; fell {result["fell"]}, tilt rmse '
+          f'{result["tilt_rmse_deg"]["mean"]:.2f} deg, peak after the impulse '
+          f'{result["peak_after_impulse_deg"]["mean"]:.2f} deg')
+    assert result['fell'] == 0  # still balancing: no fall over the episode, impulse included
+    assert inj['corrupted_frames_tx'] > 20 and inj['corrupted_frames_rx'] > 5
+    assert link['rejected_frames'] > 0 and link['crc_errors'] > 0
+    assert board['rx_rejected_frames'] > 0
+    # Every corrupted frame is rejected and shows as a seq gap; a garbage burst glued in front
+    # of a frame, or a hit delimiter (two frames merge), costs at most one more frame. Nothing
+    # corrupted was published (decoder CRC).
+    assert inj['corrupted_frames_tx'] - 2 <= link['dropped_seq'] <= (
+        inj['corrupted_frames_tx'] + inj['garbage_bursts_tx'] + inj['delimiters_hit_tx'])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('how', ['unplug', 'silence'])
+def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
+    scenario = load_scenario('case1', {'duration_s': 60.0})
+    board = start_board(env, scenario)
+    bridge = _lqr_graph(env, board)
+    assert env.spin_until(lambda: board.k >= 150, 30.0)
+    pwm_before = board.stats.pwm_frames
+    t_cut = time.monotonic()
+    if how == 'unplug':
+        board.unplug()
+    else:
+        board.cut(1.0)
+    env.spin_for(1.0)
+    if how == 'unplug':
+        board.replug()
+    # The board stopped the motors by itself within its watchdog time (100 ms): no period that
+    # started more than 100 ms after the last valid command was driven.
+    assert board.stats.watchdog_trips >= 1
+    t_last, t_off = board.stats.watchdog_events[0]
+    assert t_last <= t_cut + 0.05
+    assert _periods_driven_after_last_command(board, t_last + 0.1 + TS) == 0
+    # The bridge notices (error or stale link), reconnects and configures the board again.
+    assert env.spin_until(lambda: bridge.link_statistics()['connects'] >= 2
+                          and board.stats.pwm_frames > pwm_before + 20, 20.0)
+    stats = bridge.link_statistics()
+    print(f'{how}: watchdog off after {1e3 * (t_off - t_last):.1f} ms (limit 100 ms + one '
+          f'{1e3 * TS:.0f} ms period), reconnects {stats["connects"] - 1}, '
+          f'disconnects {stats["disconnects"]}, stale timeouts {stats["stale_link_timeouts"]}')
+    assert stats['disconnects'] >= 1
+    if how == 'silence':
+        assert stats['stale_link_timeouts'] >= 1
+    assert board.configured
+
+
+def test_shutdown_sends_stop(env: Env) -> None:
+    board = start_board(env, release_after=10**9)
+    bridge = SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(board))
+    env.executor.add_node(bridge)
+    probe = env.add(Node('probe', context=env.context))
+    imus: list[Imu] = []
+    probe.create_subscription(Imu, 'imu/data_raw', imus.append, qos_profile_sensor_data)
+    cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
+    assert env.spin_until(lambda: len(imus) >= 5, 10.0)
+    msg = WrenchStamped()
+    msg.header = imus[-1].header
+    msg.wrench.torque.y = -0.8
+    cmd.publish(msg)
+    assert env.spin_until(lambda: board.pwm[0] < 0, 5.0)
+    env.executor.remove_node(bridge)
+    bridge.destroy_node()
+    deadline = time.monotonic() + 2.0
+    while board.pwm != (0, 0) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert board.pwm == (0, 0)
+
+
+def test_bad_parameters_are_rejected(env: Env) -> None:
+    with pytest.raises(ValueError, match='gyro_range_dps must be one of'):
+        SerialBridgeNode(context=env.context, parameter_overrides=[
+            Parameter('port', value='/nonexistent'), Parameter('gyro_range_dps', value=300)])
+    with pytest.raises(ValueError, match='imu_axis_map must be a signed permutation'):
+        SerialBridgeNode(context=env.context, parameter_overrides=[
+            Parameter('port', value='/nonexistent'), Parameter('imu_axis_map', value=[1, 1, 3])])

@@ -1,0 +1,548 @@
+"""Fuzzy branch core, two-branch fuzzy controller and the registry factories of the fuzzy family.
+
+One :class:`FuzzyBranch` class serves the Tilt branch (inputs ``(theta, theta_dot)``, tracks
+``theta_ref``) and the Wheel branch (inputs ``(x, x_dot)``, tracks ``x_ref``) of the paper's
+DFLC (Sections 3.1-3.6), and the T1FNN/FCMAC baselines through the same interface (``learner``
+switch). :class:`FuzzyController` = two branches + a
+:class:`~balancebot_control.fusion.TorqueFusion`.
+
+Per step (Section 3.6): normalize (eq 5) -> fuzzy output ``y`` (eqs 6-9) -> branch torque
+``u = sat(G y, +-u_max)`` -> error ``e`` -> gradient step (11)-(14) -> projection (eq 21).
+
+Sign convention (docs/dflc.md). The branch error is ``e = (y_ref - y1) + lambda (0 - y2)`` with
+``y1`` the branch's first input (theta or x, SI units) and ``y2`` its rate; ``lambda = 0`` is the
+paper's ``e = y_ref - y``. With ``E = e^2 / 2`` and a constant assumed plant sensitivity
+``s = dy1/du`` (``output_sensitivity``), ``dE/du = -s e`` and every parameter ``phi`` follows
+``phi <- Pi_Omega[phi - eta_phi (-s e) G dy/dphi]``. The paper's laws (11)-(14) are exactly this
+with ``s = -1/2`` and ``G = 1``; ``s < 0`` is also the physically right sign here: a positive
+torque (robot driven forward) pitches the body backwards (reaction ``-u``), and in the balanced
+closed loop the non-minimum-phase wheel response also moves ``x`` backwards first.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from balancebot_control.fcmac import FCMAC
+from balancebot_control.fusion import TorqueFusion
+from balancebot_control.interfaces import ControllerError, Observation, Reference
+from balancebot_control.normalization import TILT_RANGES, WHEEL_RANGES, Normalizer
+from balancebot_control.sdfs import SDFS, Learner
+from balancebot_control.t1fnn import T1FNN
+
+#: Table 1 learning-rate bounds (eta_w, eta_c, eta_sigma).
+ETA_BOUNDS: dict[str, tuple[float, float]] = {
+    'eta_w': (1e-4, 1e-2),
+    'eta_c': (1e-4, 5e-3),
+    'eta_sigma': (1e-5, 1e-3),
+}
+LEARNERS = ('dflc', 'dflc-literal', 't1fnn', 'fcmac')
+BRANCHES = ('tilt', 'wheel')
+DATA_DIR = Path(__file__).resolve().parents[1] / 'data'
+DEFAULT_ETA_FILE = DATA_DIR / 'default_eta.yaml'
+TUNED_ETA_FILE = DATA_DIR / 'tuned_eta.yaml'
+ALPHA = 0.7
+#: Lower bound on the spreads of the fitted prior (normalized units; docs/dflc.md).
+PRIOR_SIGMA_FLOOR = 0.15
+W_INIT_EPSILON = 1e-3
+#: Composite-error weights lambda (s) of the working variant, tilt and wheel: 0 = the paper's
+#: ``e = y_ref - y`` (measured: lambda = 0.1/1.0 s changed little; docs/dflc.md).
+DFLC_ERROR_RATE_WEIGHT = {'tilt': 0.0, 'wheel': 0.0}
+
+
+class LearningError(ControllerError):
+    """A fuzzy branch/controller option or parameter is invalid (subclass of ControllerError)."""
+
+
+def _finite(name: str, value: Any, *, positive: bool = False, non_negative: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        msg = f'{name} must be a number, got {value!r}'
+        raise LearningError(msg) from None
+    if not math.isfinite(v) or (positive and v <= 0.0) or (non_negative and v < 0.0):
+        cond = ' and > 0' if positive else ' and >= 0' if non_negative else ''
+        msg = f'{name} must be finite{cond}, got {value!r}'
+        raise LearningError(msg)
+    return v
+
+
+def make_learner(learner: str, n_inputs: int, n_sets: int, *, w_max: float, sigma_min: float,
+                 sigma_max: float) -> Learner:
+    """Structure behind a learner name: SDFS for dflc/dflc-literal, T1FNN, FCMAC."""
+    if learner in ('dflc', 'dflc-literal'):
+        return SDFS(n_inputs, n_sets, w_max=w_max, sigma_min=sigma_min, sigma_max=sigma_max)
+    if learner == 't1fnn':
+        return T1FNN(n_inputs, n_sets, w_max=w_max, sigma_min=sigma_min, sigma_max=sigma_max)
+    if learner == 'fcmac':
+        return FCMAC(n_inputs, n_sets, 2, w_max=w_max, sigma_min=sigma_min, sigma_max=sigma_max)
+    msg = f'unknown learner {learner!r}; choose one of {", ".join(LEARNERS)}'
+    raise LearningError(msg)
+
+
+class FuzzyBranch:
+    """One DFLC branch (or a baseline behind the same interface), ROS-free.
+
+    Parameters
+    ----------
+    name : label used in telemetry keys (``'tilt'``/``'wheel'``).
+    ranges : ``n`` input ranges ``(min, max)`` in SI units (eq 5).
+    learner : ``dflc``, ``dflc-literal`` (both SDFS), ``t1fnn`` or ``fcmac``.
+    n_sets : ``N_s`` sets per input (Table 1: 3).
+    eta_w, eta_c, eta_sigma : learning rates (Table 1 bounds unless ``strict_eta=False``;
+        0 freezes a group).
+    output_gain : ``G``, N*m per unit fuzzy output.
+    u_max : branch saturation, N*m.
+    w_max, sigma_min, sigma_max : projection bounds (eq 21), ``w`` in fuzzy-output units.
+    w_init_epsilon : eq 10 ``w(0) ~ U(+-epsilon)`` (added to the prior when one is given).
+    error_rate_weight : ``lambda`` of the composite error, s (0 = paper).
+    output_sensitivity : assumed ``dy1/du`` of the gradient (paper: -1/2); see module docstring.
+    prior : optional initial parameters ``{name: array}`` (e.g. from :func:`fit_lqr_prior`).
+    seed : seed of the generator used by :meth:`reset` when no ``rng`` is passed.
+
+    """
+
+    def __init__(self, name: str, ranges: Sequence[Sequence[float]], learner: str = 'dflc', *,
+                 n_sets: int = 3, eta_w: float = 1e-3, eta_c: float = 1e-4,
+                 eta_sigma: float = 1e-5, output_gain: float = 1.0, u_max: float = 2.0,
+                 w_max: float = 10.0, sigma_min: float = 0.05, sigma_max: float = 1.0,
+                 w_init_epsilon: float = W_INIT_EPSILON, error_rate_weight: float = 0.0,
+                 output_sensitivity: float = -0.5,
+                 prior: Mapping[str, ArrayLike] | None = None, seed: int = 0,
+                 strict_eta: bool = True) -> None:
+        self.name = str(name)
+        self.learner_name = learner
+        self.normalizer = Normalizer(ranges)
+        self.learner = make_learner(learner, self.normalizer.n_inputs, n_sets,
+                                    w_max=_finite('w_max', w_max, positive=True),
+                                    sigma_min=_finite('sigma_min', sigma_min, positive=True),
+                                    sigma_max=_finite('sigma_max', sigma_max, positive=True))
+        self.strict_eta = bool(strict_eta)
+        self.eta: dict[str, float] = {}
+        self.set_learning_rates(eta_w, eta_c, eta_sigma)
+        self.set_output_gain(output_gain)
+        self.set_saturation(u_max)
+        self.set_error_rate_weight(error_rate_weight)
+        self.output_sensitivity = _finite('output_sensitivity', output_sensitivity)
+        if self.output_sensitivity == 0.0:
+            msg = 'output_sensitivity must be non-zero (it sets the gradient sign), got 0'
+            raise LearningError(msg)
+        self.w_init_epsilon = _finite('w_init_epsilon', w_init_epsilon, non_negative=True)
+        self.seed = int(seed)
+        self.adapt = True
+        self._initial = self.learner.copy_params()
+        if prior is not None:
+            self.set_prior(prior)
+        self.last_error = 0.0
+        self.last_output = 0.0
+        self.last_inputs: tuple[float, ...] = (0.0,) * self.normalizer.n_inputs
+        self.reset()
+
+    # -- configuration -----------------------------------------------------------------------
+    def set_learning_rates(self, eta_w: float, eta_c: float, eta_sigma: float) -> None:
+        """Set ``(eta_w, eta_c, eta_sigma)``; with ``strict_eta`` each must be 0 or in Table 1."""
+        values = {'eta_w': eta_w, 'eta_c': eta_c, 'eta_sigma': eta_sigma}
+        checked = {}
+        for key, value in values.items():
+            v = _finite(key, value, non_negative=True)
+            lo, hi = ETA_BOUNDS[key]
+            if self.strict_eta and v != 0.0 and not lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9):
+                msg = f'{key}={value!r} outside the Table 1 bounds [{lo:g}, {hi:g}] (or 0)'
+                raise LearningError(msg)
+            checked[key] = v
+        self.eta = checked
+        self._eta_group = {'w': checked['eta_w'], 'c': checked['eta_c'],
+                           'sigma': checked['eta_sigma']}
+        self._eta_flat = self.learner.eta_vector(self._eta_group)
+
+    def set_output_gain(self, output_gain: float) -> None:
+        """Output scaling ``G`` (N*m per fuzzy-output unit, > 0)."""
+        self.output_gain = _finite('output_gain', output_gain, positive=True)
+
+    def set_saturation(self, u_max: float) -> None:
+        """Branch saturation ``|u| <= u_max``, N*m (> 0)."""
+        self.u_max = _finite('u_max', u_max, positive=True)
+
+    def set_error_rate_weight(self, error_rate_weight: float) -> None:
+        """Composite-error weight ``lambda`` >= 0, s."""
+        self.error_rate_weight = _finite('error_rate_weight', error_rate_weight,
+                                         non_negative=True)
+
+    def set_prior(self, prior: Mapping[str, ArrayLike]) -> None:
+        """Use ``prior`` as the initial parameters restored by :meth:`reset`."""
+        try:
+            self.learner.load_params({k: np.asarray(v, dtype=float) for k, v in prior.items()})
+        except ValueError as exc:
+            msg = f'branch {self.name}: invalid prior: {exc}'
+            raise LearningError(msg) from None
+        self.learner.project()
+        self._initial = self.learner.copy_params()
+
+    # -- run time ----------------------------------------------------------------------------
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Restore the initial parameters; ``w(0) += U(+-epsilon)`` drawn from ``rng`` (eq 10)."""
+        gen = rng if rng is not None else np.random.default_rng(self.seed)
+        self.learner.load_params(self._initial)
+        if self.w_init_epsilon > 0.0:
+            w = self.learner.params['w']
+            w += gen.uniform(-self.w_init_epsilon, self.w_init_epsilon, w.shape)
+        self.learner.project()
+        self.last_error = 0.0
+        self.last_output = 0.0
+
+    def error(self, inputs: Sequence[float], reference: float) -> float:
+        """Branch tracking error ``e = (ref - y1) - lambda y2`` (SI units of ``y1``)."""
+        e = reference - inputs[0]
+        if self.error_rate_weight and len(inputs) > 1:
+            e -= self.error_rate_weight * inputs[1]
+        return e
+
+    def output(self, inputs: ArrayLike) -> float:
+        """Saturated branch torque for raw ``inputs`` without adaptation, N*m."""
+        z = self.normalizer.normalize(inputs)
+        u = self.output_gain * self.learner.output(z)
+        return min(max(u, -self.u_max), self.u_max)
+
+    def step(self, inputs: ArrayLike, reference: float = 0.0) -> float:
+        """One control period: torque component (N*m) from raw ``inputs``, then adapt (11)-(14).
+
+        The adaptation uses the error of the current sample and the gradients at the current
+        parameters (Section 3.6 Steps 2-4); it passes straight through the branch saturation.
+        """
+        values = [float(v) for v in inputs]
+        z = self.normalizer.normalize_floats(values)
+        e = self.error(values, float(reference))
+        gain = self.output_gain
+        if self.adapt:
+            scale = self.output_sensitivity * e * gain      # = -dE/du * G
+            eta = self._eta_group
+            y = self.learner.step_floats(z, eta['w'] * scale, eta['c'] * scale,
+                                         eta['sigma'] * scale)
+        else:
+            y = self.learner.output_floats(z)
+        u = gain * y
+        u = min(max(u, -self.u_max), self.u_max)
+        self.last_error = e
+        self.last_output = u
+        self.last_inputs = tuple(values)
+        return u
+
+    def parameter_update(self, inputs: ArrayLike, reference: float) -> dict[str, NDArray]:
+        """The increments ``Delta phi`` one :meth:`step` would apply before projection (tests)."""
+        values = np.asarray(inputs, dtype=float).ravel()
+        z = self.normalizer.normalize(values)
+        _, grads = self.learner.output_and_gradients(z)
+        scale = self.output_sensitivity * self.error(values.tolist(), float(reference))
+        scale *= self.output_gain
+        return {k: self._eta_group[g] * scale * grads[k] for k, g in self.learner.groups.items()}
+
+    def get_parameters(self) -> dict[str, float]:
+        """Flat ``{'<branch>.<param><index>': value}`` of all learning parameters + e and u."""
+        out: dict[str, float] = {}
+        for key, value in self.learner.params.items():
+            for idx, v in np.ndenumerate(value):
+                out[f'{self.name}.{key}' + '_'.join(str(i) for i in idx)] = float(v)
+        out[f'{self.name}.e'] = self.last_error
+        out[f'{self.name}.u'] = self.last_output
+        return out
+
+
+def fit_prior(branch: FuzzyBranch, target: Any, n_samples: int = 300,
+              seed: int = 12345, sigma_floor: float = PRIOR_SIGMA_FLOOR,
+              ) -> dict[str, NDArray[np.float64]]:
+    """Least-squares projection of a target torque surface onto the branch's fuzzy basis.
+
+    ``target(values (N, n)) -> (N,)`` torque in N*m. Samples: a third Gaussian around the origin
+    with std 5 % of each range, a third with 15 %, a third uniform over the normalization box.
+    The saturated branch torque ``sat(G y)`` is fitted, so consequents may lie beyond ``u_max``
+    (a linear region that then saturates, like the LQR's). All learner parameters are fitted
+    within the projection bounds, spreads additionally >= ``sigma_floor`` (a smooth
+    surface: steep, narrow sets amplify sensor noise and make the centre gradient (12), which
+    scales with 1/sigma^2, large); trust-region reflective least squares with the analytic
+    Jacobian. Returns the fitted parameter dict. Deterministic for a given ``seed``.
+    """
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(seed)
+    lo = np.array([r[0] for r in branch.normalizer.ranges])
+    hi = np.array([r[1] for r in branch.normalizer.ranges])
+    third = n_samples // 3
+    near = rng.normal(0.0, 0.05 * (hi - lo), (third, lo.size))
+    mid = rng.normal(0.0, 0.15 * (hi - lo), (third, lo.size))
+    unif = rng.uniform(lo, hi, (n_samples - 2 * third, lo.size))
+    values = np.clip(np.vstack([near, mid, unif]), lo, hi)
+    goal = np.clip(np.asarray(target(values), dtype=float), -branch.u_max, branch.u_max)
+    zs = [branch.normalizer.normalize(v) for v in values]
+    learner = branch.learner
+    gain = branch.output_gain
+    saved = learner.copy_params()
+
+    def residual_and_jac(vec):
+        learner.set_vector(vec)
+        res = np.empty(len(zs))
+        jac = np.empty((len(zs), vec.size))
+        for j, z in enumerate(zs):
+            y, g = learner.output_and_gradients(z)
+            u = gain * y
+            if abs(u) > branch.u_max:        # the branch saturation: flat, no gradient
+                res[j] = math.copysign(branch.u_max, u) - goal[j]
+                jac[j] = 0.0
+            else:
+                res[j] = u - goal[j]
+                jac[j] = gain * np.concatenate([g[k].ravel() for k in learner.groups])
+        return res, jac
+
+    cache: dict[str, Any] = {}
+
+    def fun(vec):
+        cache['r'], cache['j'] = residual_and_jac(vec)
+        cache['v'] = vec.copy()
+        return cache['r']
+
+    def jac(vec):
+        if 'v' not in cache or not np.array_equal(cache['v'], vec):
+            fun(vec)
+        return cache['j']
+
+    lower, upper = learner.vector_bounds()
+    is_sigma = np.concatenate([np.full(learner.params[k].size, learner.groups[k] == 'sigma')
+                               for k in learner.groups])
+    lower = np.where(is_sigma, np.maximum(lower, sigma_floor), lower)
+    x0 = np.clip(learner.get_vector(), lower, upper)
+    sol = least_squares(fun, x0, jac=jac, bounds=(lower, upper), max_nfev=200)
+    learner.set_vector(sol.x)
+    fitted = learner.copy_params()
+    learner.load_params(saved)
+    return fitted
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_lqr_prior(learner: str, branch: str, gain_row: tuple[float, ...], *, alpha: float,
+                      u_max: float, output_gain: float) -> dict[str, NDArray[np.float64]]:
+    ranges = TILT_RANGES if branch == 'tilt' else WHEEL_RANGES
+    fb = FuzzyBranch(branch, ranges, learner=learner, u_max=u_max, output_gain=output_gain,
+                     w_init_epsilon=0.0)
+    k = np.asarray(gain_row)
+    share = alpha if branch == 'tilt' else 1.0 - alpha
+    cols = (2, 3) if branch == 'tilt' else (0, 1)
+
+    def target(values):
+        return -(values @ k[list(cols)]) / share
+    return fit_prior(fb, target)
+
+
+def fit_lqr_prior(learner: str, branch: str, scenario: Any, *, alpha: float = ALPHA,
+                  u_max: float | None = None, output_gain: float = 1.0,
+                  ) -> dict[str, NDArray[np.float64]]:
+    """Prior of the working variants: the LQR surface of ``scenario`` projected on the basis.
+
+    The branch's share of ``u = -K s`` (tilt: ``-(K_theta theta + K_theta_dot theta_dot)/alpha``;
+    wheel: ``-(K_x x + K_x_dot x_dot)/(1 - alpha)``), saturated at ``u_max``, fitted with
+    :func:`fit_prior`. ``K`` is :func:`balancebot_control.lqr.design_lqr` with its defaults.
+    """
+    from balancebot_control.lqr import design_lqr
+
+    if branch not in BRANCHES:
+        msg = f'branch must be one of {BRANCHES}, got {branch!r}'
+        raise LearningError(msg)
+    k = tuple(float(v) for v in design_lqr(scenario))
+    if u_max is None:
+        u_max = _branch_u_max(branch, scenario, alpha)
+    prior = _cached_lqr_prior(learner, branch, k, alpha=float(alpha), u_max=float(u_max),
+                              output_gain=float(output_gain))
+    return {key: v.copy() for key, v in prior.items()}
+
+
+def _torque_limit(scenario: Any) -> float:
+    return float(scenario.actuator.torque_limit_nm) if scenario is not None else 2.0
+
+
+def _branch_u_max(branch: str, scenario: Any, alpha: float) -> float:
+    """Branch saturation: the actuator limit for both branches (Section 3.6, Step 3).
+
+    Measured (docs/dflc.md): ``limit / alpha`` for the tilt branch changes little; a wheel
+    saturation of ``limit / (1 - alpha)`` lets the wheel share cancel the tilt branch and the
+    robot falls in 20/20 episodes of each case. ``branch`` and ``alpha`` are kept so that the
+    choice stays explicit at the call sites.
+    """
+    del branch, alpha
+    return _torque_limit(scenario)
+
+
+def branch_options(branch: str, learner: str, scenario: Any = None,
+                   alpha: float = ALPHA) -> dict[str, Any]:
+    """Documented constructor options of ``FuzzyBranch`` for a branch/learner (docs/dflc.md).
+
+    ``dflc-literal``: paper only (G = 1, ``u_max`` = actuator limit, ``w(0) ~ U(+-1e-3)``,
+    ``lambda = 0``, no prior, Table 1 upper-bound learning rates). ``dflc``, ``t1fnn``, ``fcmac``:
+    LQR prior, branch saturation at the actuator limit, the paper's error
+    (``lambda`` = :data:`DFLC_ERROR_RATE_WEIGHT`), learning rates of data/default_eta.yaml.
+    """
+    if branch not in BRANCHES:
+        msg = f'branch must be one of {BRANCHES}, got {branch!r}'
+        raise LearningError(msg)
+    if learner not in LEARNERS:
+        msg = f'unknown learner {learner!r}; choose one of {", ".join(LEARNERS)}'
+        raise LearningError(msg)
+    ranges = TILT_RANGES if branch == 'tilt' else WHEEL_RANGES
+    opts: dict[str, Any] = {'name': branch, 'ranges': ranges, 'learner': learner}
+    if learner == 'dflc-literal':
+        opts.update(u_max=_torque_limit(scenario), output_gain=1.0, error_rate_weight=0.0,
+                    **literal_eta())
+        return opts
+    u_max = _branch_u_max(branch, scenario, alpha)
+    opts.update(u_max=u_max, error_rate_weight=DFLC_ERROR_RATE_WEIGHT[branch],
+                **load_eta(DEFAULT_ETA_FILE, branch))
+    if scenario is not None:
+        opts['prior'] = fit_lqr_prior(learner, branch, scenario, alpha=alpha, u_max=u_max)
+    return opts
+
+
+def literal_eta() -> dict[str, float]:
+    """Table 1 upper bounds: the fastest learning the paper allows (dflc-literal)."""
+    return {k: hi for k, (_, hi) in ETA_BOUNDS.items()}
+
+
+def load_eta(path: Path | str, branch: str) -> dict[str, float]:
+    """Read ``{<branch>_dflc: {ros__parameters: {eta_w, eta_c, eta_sigma}}}`` from ``path``."""
+    import yaml
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        msg = f'cannot read learning rates from {p}: {exc}'
+        raise LearningError(msg) from None
+    key = f'{branch}_dflc'
+    try:
+        params = data[key]['ros__parameters']
+        return {name: float(params[name]) for name in ETA_BOUNDS}
+    except (KeyError, TypeError, ValueError):
+        msg = f'{p}: expected {key}.ros__parameters with eta_w, eta_c, eta_sigma'
+        raise LearningError(msg) from None
+
+
+class FuzzyController:
+    """Tilt branch + Wheel branch + fusion (eq 4): the DFLC and the fuzzy baselines.
+
+    ``compute`` feeds ``(theta, theta_dot)`` with ``theta_ref`` to the tilt branch and
+    ``(x, x_dot)`` with ``x_ref`` to the wheel branch, and fuses the two torque components.
+    """
+
+    def __init__(self, name: str, tilt: FuzzyBranch, wheel: FuzzyBranch, fusion: TorqueFusion,
+                 description: str = '') -> None:
+        self.name = name
+        self.tilt = tilt
+        self.wheel = wheel
+        self.fusion = fusion
+        self.description = description
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Restore initial parameters (eq 10 jitter from ``rng``) and clear the fall latch."""
+        self.tilt.reset(rng)
+        self.wheel.reset(rng)
+        self.fusion.reset()
+
+    def compute(self, obs: Observation, ref: Reference) -> float:
+        """Total wheel torque command, N*m (adapts both branches)."""
+        u_theta = self.tilt.step((obs.theta_rad, obs.theta_dot_radps), ref.theta_rad)
+        u_x = self.wheel.step((obs.x_m, obs.x_dot_mps), ref.x_m)
+        return self.fusion.fuse(u_theta, u_x, obs.theta_rad)
+
+    def telemetry(self) -> dict[str, float]:
+        """Learning parameters of both branches (+ branch errors/outputs) for the figures."""
+        out = self.tilt.get_parameters()
+        out.update(self.wheel.get_parameters())
+        return out
+
+
+_CONTROLLER_OPTIONS = ('eta_w', 'eta_c', 'eta_sigma', 'alpha', 'error_rate_weight',
+                       'error_rate_weight_tilt', 'error_rate_weight_wheel', 'prior', 'seed',
+                       'adapt', 'eta_file')
+
+
+def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any,
+                          ) -> FuzzyController:
+    """Build a two-branch fuzzy controller; ``options`` override the documented presets.
+
+    Options: ``eta_w, eta_c, eta_sigma`` (both branches, as in the paper), ``alpha``,
+    ``error_rate_weight`` (both) or ``error_rate_weight_tilt``/``_wheel``, ``prior`` (bool; no LQR
+    prior if False), ``seed``, ``adapt`` (bool), ``eta_file`` (ROS parameters YAML of etas).
+    """
+    unknown = sorted(set(options) - set(_CONTROLLER_OPTIONS))
+    if unknown:
+        msg = (f'{name}: unknown option(s) {", ".join(unknown)}; '
+               f'known: {", ".join(_CONTROLLER_OPTIONS)}')
+        raise LearningError(msg)
+    alpha = _finite('alpha', options.get('alpha', ALPHA))
+    use_prior = bool(options.get('prior', True))
+    branches = {}
+    for branch in BRANCHES:
+        opts = branch_options(branch, learner, scenario if use_prior else None, alpha)
+        if not use_prior and learner != 'dflc-literal':
+            opts['u_max'] = _branch_u_max(branch, scenario, alpha)
+        if 'eta_file' in options:
+            opts.update(load_eta(options['eta_file'], branch))
+        for key in ('eta_w', 'eta_c', 'eta_sigma'):
+            if key in options:
+                opts[key] = options[key]
+        for key in ('error_rate_weight', f'error_rate_weight_{branch}'):
+            if key in options:
+                opts['error_rate_weight'] = options[key]
+        opts['seed'] = int(options.get('seed', scenario.seed if scenario is not None else 0))
+        branches[branch] = FuzzyBranch(**opts)
+        branches[branch].adapt = bool(options.get('adapt', True))
+    fall = math.radians(float(scenario.fall_limit_deg)) if scenario is not None else math.inf
+    fusion = TorqueFusion(alpha, _torque_limit(scenario), fall)
+    return FuzzyController(name, branches['tilt'], branches['wheel'], fusion)
+
+
+def make_dflc_controller(scenario: Any, **options: Any) -> FuzzyController:
+    """Registry ``dflc``: working DFLC (LQR prior, branch saturations; docs/dflc.md)."""
+    ctl = make_fuzzy_controller('dflc', 'dflc', scenario, **options)
+    ctl.description = 'DFLC, working variant, default learning rates (data/default_eta.yaml)'
+    return ctl
+
+
+def make_dflc_literal_controller(scenario: Any, **options: Any) -> FuzzyController:
+    """Registry ``dflc-literal``: the paper as written (w(0) ~ U(+-1e-3), Table 1 etas, G = 1)."""
+    ctl = make_fuzzy_controller('dflc-literal', 'dflc-literal', scenario, **options)
+    ctl.description = 'DFLC exactly as in the paper (no prior, no extra gains)'
+    return ctl
+
+
+def make_mjaya_dflc_controller(scenario: Any, **options: Any) -> FuzzyController:
+    """Registry ``mjaya-dflc``: working DFLC with the MJaya-tuned etas of data/tuned_eta.yaml.
+
+    Falls back to the default etas (and says so in ``description``) when the file is absent.
+    """
+    path = Path(options.pop('eta_file', TUNED_ETA_FILE))
+    if path.is_file():
+        ctl = make_fuzzy_controller('mjaya-dflc', 'dflc', scenario, eta_file=path, **options)
+        ctl.description = f'DFLC, working variant, MJaya-tuned learning rates from {path}'
+    else:
+        ctl = make_fuzzy_controller('mjaya-dflc', 'dflc', scenario, **options)
+        ctl.description = (f'DFLC, working variant; NOTE: {path} not found, using the DEFAULT '
+                           'learning rates (not tuned)')
+    return ctl
+
+
+def make_t1fnn_controller(scenario: Any, **options: Any) -> FuzzyController:
+    """Registry ``t1fnn``: full-grid T1FNN in both branches, same conditions as ``dflc``."""
+    ctl = make_fuzzy_controller('t1fnn', 't1fnn', scenario, **options)
+    ctl.description = 'T1FNN baseline (9-rule full grid per branch), LQR prior, default etas'
+    return ctl
+
+
+def make_fcmac_controller(scenario: Any, **options: Any) -> FuzzyController:
+    """Registry ``fcmac``: FCMAC in both branches, same conditions as ``dflc``."""
+    ctl = make_fuzzy_controller('fcmac', 'fcmac', scenario, **options)
+    ctl.description = 'FCMAC baseline (2 layers x 3x3 Gaussian blocks per branch), LQR prior'
+    return ctl

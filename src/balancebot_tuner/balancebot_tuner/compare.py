@@ -1,0 +1,393 @@
+"""Reproduction of the paper's Tables 3-4: fuzzy controllers vs baselines over many seeds.
+
+``python -m balancebot_tuner.compare --scenarios case1 case2 --seeds 20 --out results/comparison``
+runs every controller (default: dflc, t1fnn, fcmac, lqr, pid, and mjaya-dflc when
+``balancebot_control/data/tuned_eta.yaml`` exists) on every scenario for seeds ``0..S-1`` with the
+episode runner, computes :func:`balancebot_tuner.metrics.episode_metrics`, aggregates them (mean,
+std, worst over seeds), measures the compute time per control step of every controller in this
+one process, and writes ``comparison.json``, ``comparison.md`` and the figures (Figs 6-9 / 11-14
+style, one seed, all controllers overlaid, plus the DFLC learning parameters).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Paper Table 3 (RMSE, compute time) and Table 4 (settling, overshoot, peak after impulse).
+PAPER = {
+    't1fnn': {'compute_us': 13.0,
+              'case1': {'tilt_rmse_deg': 0.9221, 'settling_time_s': 0.55, 'overshoot_deg': 0.35,
+                        'peak_after_impulse_deg': 1.10},
+              'case2': {'tilt_rmse_deg': 1.7599, 'settling_time_s': 0.75, 'overshoot_deg': 0.25,
+                        'peak_after_impulse_deg': 1.45}},
+    'fcmac': {'compute_us': 17.0,
+              'case1': {'tilt_rmse_deg': 0.8525, 'settling_time_s': 0.35, 'overshoot_deg': 0.12,
+                        'peak_after_impulse_deg': 0.85},
+              'case2': {'tilt_rmse_deg': 1.7238, 'settling_time_s': 0.55, 'overshoot_deg': 0.18,
+                        'peak_after_impulse_deg': 0.95}},
+    'mjaya-dflc': {'compute_us': 21.0,
+                   'case1': {'tilt_rmse_deg': 0.8391, 'settling_time_s': 0.25,
+                             'overshoot_deg': 0.10, 'peak_after_impulse_deg': 0.20},
+                   'case2': {'tilt_rmse_deg': 1.6969, 'settling_time_s': 0.38,
+                             'overshoot_deg': 0.10, 'peak_after_impulse_deg': 0.35}},
+}
+#: Our controller -> the paper row it is compared with.
+PAPER_ROW = {'t1fnn': 't1fnn', 'fcmac': 'fcmac', 'dflc': 'mjaya-dflc', 'mjaya-dflc': 'mjaya-dflc'}
+DEFAULT_CONTROLLERS = ('dflc', 't1fnn', 'fcmac', 'lqr', 'pid')
+TABLE_METRICS = (
+    ('tilt_rmse_deg', 'RMSE (deg)', 3),
+    ('settling_time_s', 'T_s (s)', 2),
+    ('overshoot_deg', 'overshoot (deg)', 2),
+    ('peak_after_impulse_deg', 'peak after impulse (deg)', 2),
+    ('recovery_time_s', 'recovery (s)', 2),
+    ('effort_integral_nms', 'effort int|u|dt (N*m*s)', 2),
+    ('u_max_nm', 'max abs u (N*m)', 2),
+    ('final_drift_m', 'final drift abs x (m)', 2),
+    ('x_rms_m', 'x RMS (m)', 2),
+)
+
+
+class CompareError(ValueError):
+    """Invalid compare option; the message names it."""
+
+
+def default_controllers() -> list[str]:
+    """The default list, with ``mjaya-dflc`` when the tuned learning rates exist."""
+    from balancebot_control.learning import TUNED_ETA_FILE
+
+    names = list(DEFAULT_CONTROLLERS)
+    if TUNED_ETA_FILE.is_file():
+        names.insert(1, 'mjaya-dflc')
+    return names
+
+
+def _scenario(name: str, duration_s: float | None) -> Any:
+    from balancebot_sim.scenario import load_scenario
+
+    return load_scenario(name, None if duration_s is None else {'duration_s': duration_s})
+
+
+def _run_one(job: tuple[str, str, int, float | None]) -> dict[str, Any]:
+    """Worker: one episode -> metrics dict (+ compute time, us/step)."""
+    from balancebot_tuner.episode import run_episode
+    from balancebot_tuner.metrics import episode_metrics
+
+    controller, scenario_name, seed, duration = job
+    traj = run_episode(_scenario(scenario_name, duration), controller, seed=seed)
+    metrics = episode_metrics(traj)
+    us = traj.controller_time_us[np.isfinite(traj.controller_time_us)]
+    metrics['compute_us_per_step'] = float(np.mean(us)) if us.size else None
+    return {'controller': controller, 'scenario': scenario_name, 'seed': seed,
+            'metrics': metrics}
+
+
+def timing_pass(controllers: Sequence[str], scenario_name: str, seed: int,
+                duration: float | None) -> tuple[dict[str, Any], dict[str, float]]:
+    """Run one episode per controller in THIS process: trajectories + median us/step."""
+    from balancebot_tuner.episode import run_episode
+
+    trajs: dict[str, Any] = {}
+    timing: dict[str, float] = {}
+    sc = _scenario(scenario_name, duration)
+    for name in controllers:
+        run_episode(sc, name, seed=seed)                  # warm-up (prior fit cache, imports)
+        traj = run_episode(sc, name, seed=seed)
+        trajs[name] = traj
+        us = traj.controller_time_us[np.isfinite(traj.controller_time_us)]
+        timing[name] = float(np.median(us)) if us.size else math.nan
+    return trajs, timing
+
+
+def _fmt(agg: dict[str, Any] | None, digits: int) -> str:
+    if not agg or agg.get('n', 0) == 0 or agg.get('mean') is None:
+        return 'n/a'
+    return f"{agg['mean']:.{digits}f} ± {agg['std']:.{digits}f} ({agg['worst']:.{digits}f})"
+
+
+def _paper(controller: str, scenario: str, key: str) -> str:
+    row = PAPER.get(PAPER_ROW.get(controller, ''), {})
+    value = row.get(scenario, {}).get(key) if key != 'compute_us' else row.get('compute_us')
+    return '-' if value is None else f'{value:g}'
+
+
+def render_markdown(result: dict[str, Any]) -> str:
+    """comparison.md from the result dict written to comparison.json."""
+    lines = ['# Reproduction of Tables 3-4 (balancebot)', '',
+             f"Command: `{result['command']}`", '',
+             f"Seeds 0..{result['seeds'] - 1} per scenario; cells are **mean ± std (worst)** over "
+             'the episodes where the metric is defined (worst = max; falls end an episode). '
+             "Paper values (Tables 3-4) are in brackets; the paper's MJaya-DFLC row is set "
+             'beside our dflc and mjaya-dflc. Metrics: docs/metrics.md (true state, 1 deg '
+             'settling band). Compute time: median us per control step of `compute` (both '
+             'branches, adaptation and fusion), all controllers measured in one process '
+             f"({result['timing_scenario']}, seed {result['plot_seed']}).", '']
+    for sc in result['scenarios']:
+        lines += [f'## {sc}', '']
+        header = ['controller', 'falls'] + [label for _, label, _ in TABLE_METRICS]
+        header += ['compute (us/step)']
+        lines.append('| ' + ' | '.join(header) + ' |')
+        lines.append('|' + '---|' * len(header))
+        for name in result['controllers']:
+            agg = result['aggregate'][sc][name]
+            cells = [name, f"{agg['fell']}/{agg['episodes']}"]
+            for key, _, digits in TABLE_METRICS:
+                paper = _paper(name, sc, key)
+                cell = _fmt(agg.get(key), digits)
+                cells.append(cell + ('' if paper == '-' else f' [{paper}]'))
+            us = result['compute_us'].get(name)
+            paper_us = _paper(name, sc, 'compute_us')
+            cells.append(f'{us:.1f}' + ('' if paper_us == '-' else f' [{paper_us}]'))
+            lines.append('| ' + ' | '.join(cells) + ' |')
+        lines.append('')
+    lines += ['## Compute time ratios (same process)', '']
+    ref = result['compute_us'].get('t1fnn')
+    for name, us in result['compute_us'].items():
+        ratio = f' = {us / ref:.2f} x T1FNN' if ref else ''
+        lines.append(f'- {name}: {us:.1f} us/step{ratio}')
+    lines += ['', 'Paper (Table 3): T1FNN 13 us, FCMAC 17 us, MJaya-DFLC 21 us (1.6 x T1FNN).', '']
+    lines += ['## Where and why our numbers disagree with the paper', '']
+    lines += disagreement_notes(result)
+    lines += ['', '## Figures', '']
+    for fig in result['figures']:
+        lines.append(f'- [{fig}]({fig})')
+    lines.append('')
+    return '\n'.join(lines)
+
+
+def disagreement_notes(result: dict[str, Any]) -> list[str]:
+    """Plain statements comparing our aggregates with the paper's values (computed, not canned)."""
+    notes = []
+    for sc in result['scenarios']:
+        for name in result['controllers']:
+            paper_row = PAPER.get(PAPER_ROW.get(name, ''), {}).get(sc)
+            if not paper_row:
+                continue
+            agg = result['aggregate'][sc][name]
+            ours = agg.get('tilt_rmse_deg', {}).get('mean')
+            peak = agg.get('peak_after_impulse_deg', {}).get('mean')
+            if ours is None:
+                continue
+            notes.append(
+                f"- {sc}/{name}: RMSE {ours:.3f} deg vs paper {paper_row['tilt_rmse_deg']:g} "
+                f"({ours / paper_row['tilt_rmse_deg']:.1f} x); peak after impulse "
+                f"{'n/a' if peak is None else f'{peak:.2f}'} deg vs paper "
+                f"{paper_row['peak_after_impulse_deg']:g}; falls {agg['fell']}/{agg['episodes']}.")
+    for sc in result['scenarios']:
+        drift = {c: result['aggregate'][sc][c].get('final_drift_m', {}).get('mean')
+                 for c in result['controllers']}
+        fuzzy = {c: v for c, v in drift.items() if c in PAPER_ROW and v is not None}
+        if fuzzy:
+            notes.append(
+                f'- {sc}: final wheel drift (mean) '
+                + ', '.join(f'{c} {v:.2f} m' for c, v in drift.items() if v is not None)
+                + '. The fuzzy controllers buy their lower tilt RMSE with position: the '
+                "online adaptation of the tilt branch's centres/spreads (12)-(14) learns a "
+                'torque offset that the saturated wheel branch cannot overcome, so the robot '
+                'rolls away (docs/dflc.md, "Adaptation versus position"). The paper\'s Figs 9/14 '
+                'show bounded drift; we do not reproduce that with its laws and Table 1 rates.')
+    lqr = result['aggregate'][result['scenarios'][0]].get('lqr')
+    kick = result.get('impulse_kick')
+    if lqr and kick:
+        notes.append(
+            f"- Even the LQR (model-based, full state) has a {result['scenarios'][0]} RMSE of "
+            f"{lqr['tilt_rmse_deg']['mean']:.3f} deg and a peak after the impulse of "
+            f"{_fmt(lqr.get('peak_after_impulse_deg'), 2)} deg. The {kick['torque_nm']:g} N*m x "
+            f"{kick['duration_s']:g} s body impulse changes the tilt rate by "
+            f"{kick['dtheta_dot_dps']:.0f} deg/s within {kick['duration_s']:g} s (plant model, "
+            'zero motor torque), i.e. up to '
+            f"{kick['dtheta_dot_dps'] * 0.01:.1f} deg of tilt per 10 ms control period, and "
+            'no sampled controller sees it before the next sample. Even an ideal bang-bang '
+            'controller with perfect, '
+            f"noise-free state and the full {kick['torque_limit_nm']:g} N*m from the next "
+            'sample on reaches a peak of '
+            f"{kick['min_peak_deg']:.2f} deg from upright rest (compare.minimum_impulse_peak_deg)"
+            ", before adding the ~1 deg noise floor of the tilt under the paper's noise levels. "
+            "Table 4's peaks of 0.2-0.35 deg (MJaya-DFLC) are therefore not reachable on this "
+            "plant and the paper's absolute values cannot be reproduced; only the ranking can "
+            'be examined.')
+    notes.append(
+        "- The paper's RMSE over 10 s with process noise 0.05 and sensor noise 0.03 is "
+        'dominated by the noise floor and the impulse; our noise injection (docs/model.md) '
+        "may differ from the paper's unstated one, which shifts every RMSE.")
+    notes.append(
+        '- The DFLC here is the working variant (LQR prior projected on the fuzzy basis; '
+        'docs/dflc.md); the paper-literal variant (w(0) in +-1e-3) falls within '
+        "half a second (docs/dflc.md), so none of the paper's fuzzy numbers could come from "
+        'the literal configuration on this plant. T1FNN and FCMAC get the same prior and '
+        'conditions (docs/baselines.md).')
+    notes.append(
+        '- Compute time: the paper reports the DFLC 1.6 x slower than T1FNN although it '
+        'evaluates 3 rules instead of 9; in Python the per-step cost is dominated by the '
+        'interpreter, not by the rule count (see bench/controllers.py and docs/dflc.md).')
+    return notes
+
+
+def impulse_kick(scenario: Any) -> dict[str, float] | None:
+    """Tilt-rate change caused by the scenario's first body-torque pulse (linearized model).
+
+    ``dtheta_dot = a / (a c - b^2) * torque * duration`` is the body-torque input of the
+    linearized tilt dynamics (docs/model.md); the largest tilt deceleration the motor can apply
+    is ``(a + b / r) / (a c - b^2) * torque_limit``.
+    """
+    pulses = [d for d in scenario.disturbances if getattr(d, 'torque_nm', 0.0)]
+    if not pulses:
+        return None
+    d = pulses[0]
+    p = scenario.plant
+    a, b, c = p.translating_mass, p.coupling, p.body_inertia_axle
+    det = a * c - b * b
+    limit = float(scenario.actuator.torque_limit_nm)
+    return {'torque_nm': float(d.torque_nm), 'duration_s': float(d.duration_s),
+            'dtheta_dot_dps': math.degrees(a / det * d.torque_nm * d.duration_s),
+            'torque_limit_nm': limit,
+            'max_decel_dps2': math.degrees((a + b / p.wheel_radius_m) / det * limit),
+            'min_peak_deg': minimum_impulse_peak_deg(scenario, d)}
+
+
+def minimum_impulse_peak_deg(scenario: Any, pulse: Any) -> float:
+    """Smallest tilt excursion any sampled controller could achieve after ``pulse``.
+
+    Nonlinear plant from upright rest, the pulse starting at t = 0; the controller can only act
+    from the next sample (t = Ts, having seen the kick) and then applies the full torque
+    against it (bang-bang, perfect state knowledge, no noise) until the tilt rate is reversed.
+    Returns the peak |theta| in degrees: a lower bound for ``peak_after_impulse``.
+    """
+    from balancebot_sim.dynamics import rk4_step
+
+    ts = float(scenario.sample_time_s)
+    limit = float(scenario.actuator.torque_limit_nm)
+    sign = math.copysign(1.0, pulse.torque_nm)
+    h = ts / 20.0
+    state = np.zeros(4)
+    peak = 0.0
+    t = 0.0
+    while t < 1.0:
+        tau = pulse.torque_nm if t < pulse.duration_s - 1e-12 else 0.0
+        u = sign * limit if t >= ts - 1e-12 else 0.0
+        state = rk4_step(state, u, scenario.plant, h, 1, body_torque=tau)
+        t += h
+        peak = max(peak, abs(state[2]))
+        if t >= pulse.duration_s and sign * state[3] <= 0.0:
+            break
+    return math.degrees(peak)
+
+
+def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int, out: Path, *,
+                workers: int = 2, plot_seed: int = 0, duration: float | None = None,
+                command: str = '') -> dict[str, Any]:
+    """Run everything, write comparison.json/.md and figures into ``out``; return the result."""
+    from balancebot_tuner.metrics import aggregate
+    from balancebot_tuner.plots import plot_learning, plot_overlay
+
+    if seeds < 1:
+        msg = f'compare --seeds must be >= 1, got {seeds}'
+        raise CompareError(msg)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(c, s, seed, duration)
+            for s in scenarios for c in controllers for seed in range(seeds)]
+    from balancebot_control.registry import make_controller
+    descriptions = {}
+    for c in controllers:   # builds (and caches) the fuzzy priors once, before the pool forks
+        for sc in scenarios:
+            ctl = make_controller(c, _scenario(sc, duration))
+        descriptions[c] = getattr(ctl, 'description', '')
+    t0 = time.perf_counter()
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            rows = list(pool.map(_run_one, jobs, chunksize=max(1, seeds // 4)))
+    else:
+        rows = [_run_one(j) for j in jobs]
+    wall = time.perf_counter() - t0
+    per_episode: dict[str, dict[str, list]] = {s: {c: [] for c in controllers} for s in scenarios}
+    for row in rows:
+        per_episode[row['scenario']][row['controller']].append(row['metrics'])
+    agg = {s: {c: aggregate(per_episode[s][c]) for c in controllers} for s in scenarios}
+
+    figures: list[str] = []
+    compute_us: dict[str, float] = {}
+    for i, sc in enumerate(scenarios):
+        trajs, timing = timing_pass(controllers, sc, plot_seed, duration)
+        if i == 0:
+            compute_us = timing
+        for quantity in ('tilt', 'control', 'tilt_error', 'wheel_displacement'):
+            name = f'{sc}_{quantity}.png'
+            plot_overlay(trajs, quantity, out / name, f'{sc}, seed {plot_seed}: {quantity}')
+            figures.append(name)
+        for c in controllers:
+            if c in ('dflc', 'mjaya-dflc', 'dflc-literal') and trajs[c].telemetry:
+                name = f'{sc}_{c}_learning.png'
+                plot_learning(trajs[c], out / name, f'{sc}, seed {plot_seed}: {c} parameters')
+                figures.append(name)
+    result = {
+        'impulse_kick': impulse_kick(_scenario(scenarios[0], duration)),
+        'command': command, 'controllers': list(controllers), 'scenarios': list(scenarios),
+        'seeds': seeds, 'plot_seed': plot_seed, 'timing_scenario': scenarios[0],
+        'duration_override_s': duration, 'wall_time_s': wall, 'workers': workers,
+        'aggregate': agg, 'episodes': per_episode, 'compute_us': compute_us,
+        'paper': PAPER, 'paper_row': PAPER_ROW, 'descriptions': descriptions,
+        'figures': figures,
+    }
+    (out / 'comparison.json').write_text(json.dumps(result, indent=1, default=float))
+    (out / 'comparison.md').write_text(render_markdown(result))
+    return result
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """CLI options (module docstring)."""
+    p = argparse.ArgumentParser(prog='python -m balancebot_tuner.compare', description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--scenarios', nargs='+', default=['case1', 'case2'])
+    p.add_argument('--controllers', nargs='+', default=None,
+                   help='registry names (default: dflc [mjaya-dflc] t1fnn fcmac lqr pid)')
+    p.add_argument('--seeds', type=int, default=20, help='seeds 0..S-1 per scenario')
+    p.add_argument('--out', type=Path, default=Path('results/comparison'))
+    p.add_argument('--workers', type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument('--plot-seed', type=int, default=0)
+    p.add_argument('--duration', type=float, default=None,
+                   help="override the scenarios' duration_s (tests)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    from balancebot_control.registry import controller_names
+
+    controllers = args.controllers or default_controllers()
+    unknown = [c for c in controllers if c not in controller_names()]
+    if unknown:
+        print(f'compare: unknown controller(s) {unknown}; known: {controller_names()}',
+              file=sys.stderr)
+        return 2
+    command = 'python -m balancebot_tuner.compare ' + ' '.join(
+        sys.argv[1:] if argv is None else list(argv))
+    try:
+        result = run_compare(controllers, args.scenarios, args.seeds, args.out,
+                             workers=args.workers, plot_seed=args.plot_seed,
+                             duration=args.duration, command=command)
+    except (CompareError, ValueError) as exc:
+        print(f'compare: {exc}', file=sys.stderr)
+        return 2
+    for sc in result['scenarios']:
+        for c in result['controllers']:
+            a = result['aggregate'][sc][c]
+            print(f"{sc:6s} {c:11s} falls {a['fell']}/{a['episodes']}  RMSE "
+                  f"{_fmt(a.get('tilt_rmse_deg'), 3)} deg  compute "
+                  f"{result['compute_us'].get(c, math.nan):.1f} us")
+    print(f'wrote {args.out / "comparison.md"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
