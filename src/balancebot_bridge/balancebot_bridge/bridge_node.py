@@ -28,7 +28,7 @@ from collections import OrderedDict, deque
 from typing import Any
 
 import numpy as np
-import rclpy
+from balancebot_sim.node_main import run_node
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (
@@ -37,7 +37,6 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -546,17 +545,7 @@ class SerialBridgeNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``balancebot_bridge serial_bridge``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SerialBridgeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(SerialBridgeNode, args)
 
 
 if __name__ == '__main__':

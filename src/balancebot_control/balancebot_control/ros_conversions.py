@@ -12,7 +12,10 @@ import math
 from typing import Any
 
 import numpy as np
+from balancebot_sim.node_main import run_node  # re-exported for the control nodes
 from numpy.typing import NDArray
+
+__all__ = ['run_node']
 
 WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
 IMU_FRAME = 'imu_link'
@@ -225,24 +228,6 @@ def steady_clock() -> Any:
     from rclpy.clock import Clock, ClockType
 
     return Clock(clock_type=ClockType.STEADY_TIME)
-
-
-def run_node(factory: Any, args: list[str] | None = None) -> None:
-    """Jazzy ``main()`` idiom: init, spin, clean shutdown on Ctrl-C or external shutdown."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
 
 
 class StampCache:

@@ -31,7 +31,6 @@ from collections import OrderedDict
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (
@@ -41,7 +40,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -49,6 +47,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from balancebot_sim.node_main import run_node
 from balancebot_sim.scenario import Scenario, load_scenario
 from balancebot_sim.simulator import SensorSample, Simulator
 
@@ -433,17 +432,7 @@ def make_applied(t_ns: int, torque_nm: float) -> WrenchStamped:
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run balancebot_sim plant``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlantNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlantNode, args)
 
 
 if __name__ == '__main__':
