@@ -53,8 +53,18 @@ tune-service: setup
 	$(ENV) python -m balancebot_bringup.tune_service --population $(POPULATION) \
 	    --iterations $(ITERATIONS)
 
+# `make bench` runs every bench in a quick mode (about a minute each here; ratios are taken
+# within one run, so they hold on a loaded machine); `make bench FULL=1` runs the full settings.
+BENCH_QUICK_controllers := --steps 500 --repeat 2
+BENCH_QUICK_episodes := --quick
+BENCH_QUICK_graph := --duration 2
+BENCH_QUICK_optimizers := --quick
+BENCH_QUICK_tuner_graph := --population 4 --iterations 2 --calls 30
+
 bench: setup
-	$(ENV) for b in bench/*.py; do echo "== $$b"; python "$$b"; done
+	$(ENV) $(foreach b,$(basename $(notdir $(wildcard bench/*.py))),\
+	    echo "== bench/$(b).py $(if $(FULL),,$(BENCH_QUICK_$(b)))" && \
+	    python bench/$(b).py $(if $(FULL),,$(BENCH_QUICK_$(b))) &&) true
 
 clean:
 	rm -rf build install log $(VENV)

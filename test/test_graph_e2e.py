@@ -47,8 +47,9 @@ def _wait(runner, probe_ex, done, timeout_s):
 @pytest.mark.slow
 def test_graph_killing_the_fusion_process_leaves_no_torque_applied(tmp_path):
     from balancebot_bringup.testing import Probe, ros_context, spin_for, spin_until
-    from balancebot_control.ros_conversions import latched_qos
+    from balancebot_control.ros_conversions import command_qos, latched_qos, stamp_key
     from balancebot_sim.plant_node import TRUTH_QOS
+    from balancebot_sim.scenario import load_scenario
     from geometry_msgs.msg import WrenchStamped
     from std_msgs.msg import String
 
@@ -57,6 +58,7 @@ def test_graph_killing_the_fusion_process_leaves_no_torque_applied(tmp_path):
     with ros_context() as (ctx, ex):
         probe = Probe(ctx)
         applied = probe.listen(WrenchStamped, 'plant/applied_torque', TRUTH_QOS)
+        commands = probe.listen(WrenchStamped, 'wheel_torque_cmd', command_qos())
         status = probe.listen(String, 'plant/episode_status', latched_qos())
         ex.add_node(probe.node)
         runner = MultiProcessRunner(specs, log_dir=tmp_path / 'logs')
@@ -70,9 +72,15 @@ def test_graph_killing_the_fusion_process_leaves_no_torque_applied(tmp_path):
                        or (status and json.loads(status[-1].data)['state'] == 'fallen'), 30.0)
             spin_for(ex, 0.3)
             dead = runner.dead()
-            # Skip the samples that were still answered (in flight) or within the plant's
-            # command timeout (0.05 s = 5 samples) after the kill.
-            tail = [m.wrench.torque.y for m in applied[n_kill + 10:]]
+            # The post-kill window starts from the LAST command fusion ever sent (its stamp is
+            # the sample it answered), not from what the probe had received at the kill (under
+            # load the probe lags the plant): skip 20 samples (0.2 s, 4 x the plant's 0.05 s
+            # command timeout) after it; every later sample must be stepped at zero torque.
+            assert commands, 'fusion never commanded'
+            last_ns = max(stamp_key(m.header) for m in commands)
+            ts_ns = round(load_scenario('case1').sample_time_s * 1e9)
+            tail = [m.wrench.torque.y for m in applied
+                    if stamp_key(m.header) > last_ns + 20 * ts_ns]
         assert dead == {'fusion': -signal.SIGKILL}
         assert len(tail) >= 5
         assert tail == [0.0] * len(tail)

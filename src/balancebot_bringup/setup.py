@@ -37,6 +37,7 @@ setup(
             'record = balancebot_bringup.recorder:main',
             'report = balancebot_bringup.report:main',
             'demo = balancebot_bringup.demo:main',
+            'tune_service = balancebot_bringup.tune_service:main',
         ],
     },
 )

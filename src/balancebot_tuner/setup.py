@@ -34,7 +34,9 @@ setup(
     entry_points={
         'console_scripts': [
             'tuner = balancebot_tuner.tuner_node:main',
-
+            'tune = balancebot_tuner.tune:main',
+            'evaluate = balancebot_tuner.evaluate:main',
+            'compare = balancebot_tuner.compare:main',
         ],
     },
 )

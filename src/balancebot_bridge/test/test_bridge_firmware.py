@@ -15,24 +15,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 from balancebot_bridge.vectors import VECTORS_PATH
+from balancebot_bringup.testing import require
 
 from balancebot_bridge import protocol as p
 
 FIRMWARE = Path(__file__).resolve().parents[1] / 'firmware'
-IN_CI = os.environ.get('CI', '').lower() in ('1', 'true', 'yes')
-
-
-def _require(condition: bool, reason: str) -> None:
-    if condition:
-        return
-    if IN_CI:
-        pytest.fail(f'{reason} (required in CI)')
-    pytest.skip(reason)
 
 
 @pytest.fixture(scope='module')
 def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    _require(shutil.which('gcc') is not None, 'host gcc not found')
+    require(shutil.which('gcc') is not None, 'host gcc not found')
     exe = tmp_path_factory.mktemp('bbproto') / 'test_bbproto'
     cmd = ['gcc', '-std=c99', '-O2', '-Wall', '-Wextra', '-Werror', '-pedantic', '-o', str(exe),
            str(FIRMWARE / 'test' / 'test_bbproto.c'),
@@ -110,7 +102,7 @@ def test_c_and_python_decoders_agree(harness: Path, seed: int) -> None:
 
 def test_firmware_builds_with_arduino_mk(tmp_path: Path) -> None:
     have = shutil.which('avr-gcc') is not None and Path('/usr/share/arduino/Arduino.mk').exists()
-    _require(have,
+    require(have,
              'avr-gcc / arduino-mk not installed (apt-get install gcc-avr avr-libc '
              'arduino-core-avr arduino-mk)')
     env = dict(os.environ, BB_FIRMWARE_BUILD_DIR=str(tmp_path / 'fw'))

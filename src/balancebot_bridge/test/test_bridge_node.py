@@ -149,10 +149,11 @@ def _lqr_graph(env: Env, board: SimBoard, **bridge_extra: Any) -> SerialBridgeNo
     return env.runner.nodes['serial_bridge']
 
 
-def _periods_driven_after_last_command(board: SimBoard, t_last: float) -> int:
-    """Board periods that still applied a non-zero PWM although the last command was before."""
+def _periods_driven_after_last_command(board: SimBoard, t_last: float,
+                                       t_until: float = math.inf) -> int:
+    """Board periods in ``(t_last, t_until)`` that still applied a non-zero PWM (wall, s)."""
     return sum(1 for t, pwm in zip(board.tick_wall, board.applied_pwm_log, strict=False)
-               if t > t_last and pwm != (0, 0))
+               if t_last < t < t_until and pwm != (0, 0))
 
 
 @pytest.mark.slow
@@ -206,14 +207,18 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     else:
         board.cut(1.0)
     env.spin_for(1.0)
+    # The link is back from here on (commands drive the motors again): the window ends here.
+    t_back = time.monotonic() if how == 'unplug' else t_cut + 1.0
     if how == 'unplug':
         board.replug()
     # The board stopped the motors by itself within its watchdog time (100 ms): no period that
-    # started more than 100 ms after the last valid command was driven.
+    # started more than 100 ms after the last valid command, and before the link came back, was
+    # driven.
     assert board.stats.watchdog_trips >= 1
     t_last, t_off = board.stats.watchdog_events[0]
     assert t_last <= t_cut + 0.05
-    assert _periods_driven_after_last_command(board, t_last + 0.1 + TS) == 0
+    assert t_back - (t_last + 0.1 + TS) > 0.5  # the outage window checked below is not empty
+    assert _periods_driven_after_last_command(board, t_last + 0.1 + TS, t_back) == 0
     # The bridge notices (error or stale link), reconnects and configures the board again.
     assert env.spin_until(lambda: bridge.link_statistics()['connects'] >= 2
                           and board.stats.pwm_frames > pwm_before + 20, 20.0)

@@ -8,7 +8,7 @@ import sys
 
 import crc as crc_pkg
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from balancebot_bridge import protocol as p
@@ -49,8 +49,8 @@ def test_crc_matches_independent_implementations(data: bytes) -> None:
 def test_cobs_matches_reference(data: bytes) -> None:
     from cobs import cobs
 
-    if data and len(data) % 254 == 0 and 0 not in data[-254:]:
-        pytest.skip('the reference encoder is ambiguous for 254-byte tails')
+    # The reference encoder is ambiguous for inputs ending in a full 254-byte zero-free block.
+    assume(not (data and len(data) % 254 == 0 and 0 not in data[-254:]))
     assert cobs.encode(data) == reference_cobs_encode(data)
 
 

@@ -16,27 +16,19 @@ from pathlib import Path
 
 import pytest
 import serial
+from balancebot_bringup.testing import require
 
 from balancebot_bridge import protocol as p
 
 FIRMWARE = Path(__file__).resolve().parents[1] / 'firmware'
-IN_CI = os.environ.get('CI', '').lower() in ('1', 'true', 'yes')
 LEFT_IN1, RIGHT_IN4 = 22, 25
-
-
-def _require(condition: bool, reason: str) -> None:
-    if condition:
-        return
-    if IN_CI:
-        pytest.fail(f'{reason} (required in CI)')
-    pytest.skip(reason)
 
 
 @pytest.fixture(scope='module')
 def simavr(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     have = shutil.which('avr-gcc') is not None and Path('/usr/share/arduino/Arduino.mk').exists()
-    _require(have, 'avr-gcc / arduino-mk not installed')
-    _require(Path('/usr/include/simavr/sim_avr.h').exists(), 'libsimavr-dev not installed')
+    require(have, 'avr-gcc / arduino-mk not installed')
+    require(Path('/usr/include/simavr/sim_avr.h').exists(), 'libsimavr-dev not installed')
     tmp = tmp_path_factory.mktemp('simavr')
     env = dict(os.environ, BB_FIRMWARE_BUILD_DIR=str(tmp / 'fw'))
     subprocess.run(['bash', str(FIRMWARE / 'build.sh')], check=True, capture_output=True,

@@ -273,7 +273,28 @@ LAUNCH_ARGUMENTS = {
     'seed': 'episode seed (-1: the scenario seed)',
     'port': 'serial port of the board (source serial)',
     'record': 'rosbag2 output directory; empty: no recording (uses ros2 bag record)',
+    'tuner': 'true: add the balancebot_tuner tuner node (/tuner/tune, /tuner/cancel, '
+             '/tuner/status); needs a fuzzy controller',
 }
+
+
+def tuner_graph_config(config: GraphConfig) -> GraphConfig:
+    """``config`` made ready for the tuner node: fuzzy branches, lockstep, plant waits for reset.
+
+    The tuner sets the learning rates of ``tilt_dflc``/``wheel_dflc`` and resets the plant per
+    candidate, so the controller must be a fuzzy one and the plant must not start on its own.
+    """
+    if config.controller in CLASSICAL:
+        msg = (f'tuner: the tuner sets the learning rates of tilt_dflc and wheel_dflc; controller '
+               f'{config.controller!r} has none (use one of {FUZZY})')
+        raise GraphError(msg)
+    if config.mode != 'lockstep' or config.source != 'sim':
+        msg = (f'tuner: the tuner runs lockstep episodes of the simulated plant, got source '
+               f'{config.source!r}, mode {config.mode!r}')
+        raise GraphError(msg)
+    overrides = {k: dict(v) for k, v in config.overrides.items()}
+    overrides.setdefault('plant', {})['autostart'] = False
+    return dataclasses.replace(config, overrides=overrides).check()
 
 
 def config_from_launch_values(values: dict[str, str]) -> GraphConfig:

@@ -36,7 +36,7 @@ TOPIC_TYPES: dict[str, str] = {
 }
 SENSOR_TOPICS = ('imu/data_raw', 'imu/data', 'joint_states')
 LATCHED_TOPICS = ('plant/episode_status',)
-HISTORY_TOPICS = ('plant/ground_truth', 'plant/applied_torque')  # transient local, depth 100
+HISTORY_TOPICS = ('plant/ground_truth', 'plant/applied_torque')  # transient local, depth 1000
 UNSTAMPED = ('std_msgs/msg/String', 'diagnostic_msgs/msg/DiagnosticArray')
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from balancebot_sim.node_main import spin_until
 
 from balancebot_bringup.graph import (
     CONTROLLERS,
@@ -154,12 +155,7 @@ class OneProcessRunner:
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         """Spin until ``done()`` or the wall-clock timeout; returns ``done()``."""
-        end = time.monotonic() + timeout_s
-        while not done():
-            if time.monotonic() > end:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
+        return spin_until(self.executor, done, timeout_s)
 
     def dead(self) -> dict[str, int]:
         """Nodes are objects here: none can die on its own."""

@@ -2,10 +2,27 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
+
+from balancebot_sim import node_main
+
+#: True when the tests run in CI (``.ci/run`` exports CI=true): missing tools fail, not skip.
+IN_CI = os.environ.get('CI', '').lower() in ('1', 'true', 'yes')
+
+
+def require(condition: bool, reason: str) -> None:
+    """Skip the test when ``condition`` is false (a missing tool); fail instead in CI."""
+    import pytest
+
+    if condition:
+        return
+    if IN_CI:
+        pytest.fail(f'{reason} (required in CI)')
+    pytest.skip(reason)
 
 
 @contextmanager
@@ -30,12 +47,7 @@ def ros_context() -> Iterator[tuple[Any, Any]]:
 
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float = 10.0) -> bool:
     """Spin until ``done()`` (True) or the timeout (False)."""
-    end = time.monotonic() + timeout_s
-    while not done():
-        if time.monotonic() > end:
-            return False
-        executor.spin_once(timeout_sec=0.02)
-    return True
+    return node_main.spin_until(executor, done, timeout_s, period_s=0.02)
 
 
 def spin_for(executor: Any, seconds: float) -> None:

@@ -31,7 +31,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from balancebot_bringup.graph import GraphConfig, NodeSpec, build_graph, load_package_parameters
+from balancebot_sim.node_main import spin_until
+
+from balancebot_bringup.graph import (
+    GraphConfig,
+    NodeSpec,
+    build_graph,
+    load_package_parameters,
+    tuner_graph_config,
+)
 from balancebot_bringup.runners import MultiProcessRunner, RunnerError, wait_for_nodes
 
 TERMINAL = ('finished', 'failed', 'cancelled')
@@ -65,12 +73,7 @@ class _Client:
 
     def spin_until(self, done: Any, timeout_s: float) -> bool:
         """spin_once(0.05) until ``done()`` or the timeout."""
-        end = time.monotonic() + timeout_s
-        while not done():
-            if time.monotonic() > end:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
+        return spin_until(self.executor, done, timeout_s)
 
     def call(self, srv_type: Any, name: str, request: Any, timeout_s: float = 30.0) -> Any:
         """One service call (no spin_until_future_complete)."""
@@ -168,9 +171,8 @@ def tune_through_graph(*, population: int, iterations: int, seeds: Sequence[int]
                        scenario=scenario, duration_s=float(duration_s),
                        output_dir=str(Path(out).resolve()), fresh=fresh,
                        optimizer_seed=optimizer_seed, **(extra_parameters or {}))
-    config = GraphConfig(controller='dflc', scenario=scenario, seed=seeds[0],
-                         duration_s=float(duration_s),
-                         overrides={'plant': {'autostart': False}})
+    config = tuner_graph_config(GraphConfig(controller='dflc', scenario=scenario, seed=seeds[0],
+                                            duration_s=float(duration_s)))
     graph = MultiProcessRunner(build_graph(config, [tuner]), log_dir=log_dir)
     client = _Client()
     t0 = time.perf_counter()
@@ -180,7 +182,9 @@ def tune_through_graph(*, population: int, iterations: int, seeds: Sequence[int]
                                                             60.0, graph.dead))
         names = [s.name for s in graph.specs]
         if not wait_for_nodes(client.node, client.executor, names, 60.0, graph.dead):
-            msg = f'graph nodes did not come up: dead {graph.dead()}'
+            dead = graph.dead()
+            last = {n: graph.log(n).strip().splitlines()[-1:] for n in dead}
+            msg = f'graph nodes did not come up: dead {dead}; last log lines: {last}'
             raise RunnerError(msg)
         _start_run(client)
         died = _follow(client, timeout_s, graph.dead)

@@ -2,7 +2,9 @@
 
 Builds the graph from the one description (balancebot_bringup.graph.build_graph) with the same
 parameters as the pip-only runners; ``record:=<dir>`` adds ``ros2 bag record`` (mcap) of the
-graph topics.
+graph topics; ``tuner:=true`` adds the ``balancebot_tuner tuner`` node (tune_service.tuner_spec,
+scenario and seed of the graph, plant without autostart) for
+``ros2 service call /tuner/tune std_srvs/srv/Trigger``.
 """
 
 from balancebot_bringup.graph import (
@@ -11,6 +13,7 @@ from balancebot_bringup.graph import (
     config_from_launch_values,
     launch_node_kwargs,
     recorded_topics,
+    tuner_graph_config,
 )
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
@@ -18,13 +21,20 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 DEFAULTS = {'source': '', 'mode': '', 'controller': '', 'scenario': '', 'seed': '', 'port': '',
-            'record': ''}
+            'record': '', 'tuner': 'false'}
 
 
 def _nodes(context, *args, **kwargs):
     values = {k: LaunchConfiguration(k).perform(context) for k in LAUNCH_ARGUMENTS}
     config = config_from_launch_values(values)
-    actions = [Node(**launch_node_kwargs(spec)) for spec in build_graph(config)]
+    extra = []
+    if values.get('tuner', '').strip().lower() in ('true', '1', 'yes', 'on'):
+        from balancebot_bringup.tune_service import tuner_spec
+
+        config = tuner_graph_config(config)
+        seeds = [config.seed] if config.seed >= 0 else None
+        extra.append(tuner_spec(scenario=config.scenario, seeds=seeds))
+    actions = [Node(**launch_node_kwargs(spec)) for spec in build_graph(config, extra)]
     if values.get('record'):
         topics = [t if t.startswith('/') else '/' + t for t in recorded_topics(config)]
         actions.append(ExecuteProcess(

@@ -18,12 +18,20 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 
-@given(st.floats(min_value=-1.55, max_value=1.55, allow_nan=False))
+@given(st.floats(min_value=-1.55, max_value=1.55, allow_nan=False, allow_subnormal=False))
 def test_pitch_crosses_the_quaternion_exactly(theta):
     q = pitch_to_quaternion(theta)
     assert quaternion_to_pitch(*q) == theta
     assert abs(q[1] ** 2 + q[3] ** 2 - 1.0) < 1e-15
     assert q[0] == q[2] == 0.0
+
+
+@given(st.floats(min_value=-2.2e-308, max_value=2.2e-308, allow_nan=False))
+def test_pitch_of_a_subnormal_tilt_is_off_by_at_most_one_subnormal_step(theta):
+    # Below 2.2e-308 theta/2 is not always representable (2 atan2(y, 1) = 2 y is even in units
+    # of 5e-324): exactness is not possible there; the error stays one step of 5e-324.
+    q = pitch_to_quaternion(theta)
+    assert abs(quaternion_to_pitch(*q) - theta) <= 5e-324
 
 
 def test_general_quaternion_pitch_uses_the_euler_formula():

@@ -18,6 +18,7 @@ from balancebot_bringup.graph import (
     launch_node_kwargs,
     load_package_parameters,
     resolve_controller,
+    tuner_graph_config,
 )
 
 LAUNCH_DIR = Path(__file__).resolve().parents[1] / 'launch'
@@ -180,3 +181,37 @@ def test_launch_record_argument_adds_ros2_bag_record(monkeypatch):
     cmd = rec[0].kwargs['cmd']
     assert cmd[:6] == ['ros2', 'bag', 'record', '-s', 'mcap', '-o']
     assert '/wheel_torque_cmd' in cmd
+
+
+@pytest.mark.parametrize('tuner', ['true', 'false', ''])
+def test_launch_tuner_argument_appends_the_tuner_node(monkeypatch, tuner):
+    from balancebot_bringup.tune_service import tuner_spec
+
+    _fake_launch(monkeypatch, {'controller': 'dflc', 'seed': '3', 'tuner': tuner})
+    module = _load_launch(LAUNCH_DIR / 'balancebot.launch.py')
+    nodes = [a for a in module.generate_launch_description()[-1].kwargs['function'](None)
+             if type(a).__name__ == 'Node']
+    names = [n.kwargs['name'] for n in nodes]
+    if tuner != 'true':
+        assert 'tuner' not in names
+        plant = nodes[names.index('plant')].kwargs['parameters'][0]
+        assert plant['autostart'] is True
+        return
+    assert names[-1] == 'tuner'
+    config = GraphConfig(controller='dflc', seed=3)
+    expected = tuner_spec(scenario='case1', seeds=[3])
+    assert nodes[-1].kwargs == launch_node_kwargs(expected)
+    assert nodes[-1].kwargs['parameters'][0]['seeds'] == [3]
+    plant = nodes[names.index('plant')].kwargs['parameters'][0]
+    assert plant['autostart'] is False
+    assert [n.kwargs for n in nodes[:-1]] == [
+        launch_node_kwargs(s) for s in build_graph(tuner_graph_config(config))]
+
+
+@pytest.mark.parametrize(('config', 'match'), [
+    (GraphConfig(controller='lqr'), "controller 'lqr'"),
+    (GraphConfig(controller='dflc', mode='realtime'), "mode 'realtime'"),
+])
+def test_tuner_graph_config_rejects_graphs_the_tuner_cannot_drive(config, match):
+    with pytest.raises(GraphError, match=match):
+        tuner_graph_config(config)

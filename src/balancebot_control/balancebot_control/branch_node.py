@@ -30,17 +30,15 @@ from balancebot_control.learning import ETA_BOUNDS, LEARNERS
 from balancebot_control.registry import make_controller
 from balancebot_control.ros_conversions import (
     PairedInputs,
+    SampleInputsMixin,
     command_qos,
     controller_rng_for,
     descriptor,
     float_descriptor,
-    imu_pitch,
     int_descriptor,
-    joint_arrays,
     load_node_scenario,
     make_wrench,
     run_node,
-    stamp_key,
 )
 
 BRANCHES = ('tilt', 'wheel')
@@ -49,7 +47,7 @@ ETA_NAMES = ('eta_w', 'eta_c', 'eta_sigma')
 GAIN_NAMES = ('output_gain', 'u_max', 'error_rate_weight')
 
 
-class BranchNode(Node):
+class BranchNode(SampleInputsMixin, Node):
     """One DFLC branch (or T1FNN/FCMAC) behind ROS topics (see module docstring)."""
 
     def __init__(self, node_name: str | None = None, *, branch: str | None = None,
@@ -112,7 +110,10 @@ class BranchNode(Node):
         self._pub = self.create_publisher(WrenchStamped, out, command_qos())
         self._tel_pub = self.create_publisher(Float64MultiArray, '~/parameters', 10)
         self.odometry = None
-        if self.branch_name == 'wheel':
+        # The tilt branch needs x, x_dot too when the controller has a position loop (its
+        # theta_ref = controller.lean(x, x_dot, x_ref, theta_ref); docs/dflc.md).
+        self.lean = getattr(self.controller, 'lean', None) if self.branch_name == 'tilt' else None
+        if self.branch_name == 'wheel' or self.lean is not None:
             self.odometry = WheelOdometry(self._scenario.plant.wheel_radius_m,
                                           self._scenario.initial_state.x_m)
             slots: tuple[str, ...] = ('imu', 'joints')
@@ -122,7 +123,7 @@ class BranchNode(Node):
                                    on_restart=self._on_restart)
         self._imu_sub = self.create_subscription(Imu, 'imu/data', self._on_imu,
                                                  qos_profile_sensor_data)
-        if self.branch_name == 'wheel':
+        if self.odometry is not None:
             self._joint_sub = self.create_subscription(JointState, 'joint_states',
                                                        self._on_joints, qos_profile_sensor_data)
         self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
@@ -134,6 +135,10 @@ class BranchNode(Node):
         core = self.core
         if any(k in values for k in ETA_NAMES):
             eta = {k: float(values.get(k, core.eta[k])) for k in ETA_NAMES}
+            # Rates the controller holds at 0 (wheel antecedents under the position loop,
+            # docs/dflc.md) stay 0 here too, so the graph keeps matching the core runner.
+            for k in getattr(self.controller, 'frozen_eta', {}).get(self.branch_name, ()):
+                eta[k] = 0.0
             core.set_learning_rates(eta['eta_w'], eta['eta_c'], eta['eta_sigma'])
         if 'output_gain' in values:
             core.set_output_gain(float(values['output_gain']))
@@ -177,11 +182,6 @@ class BranchNode(Node):
 
     # -- episode --------------------------------------------------------------------------------
 
-    def episode_seed(self) -> int:
-        """Seed of the controller generator: the ``seed`` parameter, or the scenario's."""
-        seed = int(self.get_parameter('seed').value)
-        return int(self._scenario.seed) if seed < 0 else seed
-
     def reset_branch(self) -> None:
         """Initial fuzzy parameters, exactly as the core controller's reset draws them."""
         self.controller.reset(controller_rng_for(self.episode_seed()))
@@ -202,28 +202,20 @@ class BranchNode(Node):
 
     # -- data -----------------------------------------------------------------------------------
 
-    def _warn(self, text: str) -> None:
-        self.get_logger().warning(text, throttle_duration_sec=1.0)
-
-    def _on_imu(self, msg: Imu) -> None:
-        self._pairs.offer('imu', stamp_key(msg.header), imu_pitch(msg))
-
-    def _on_joints(self, msg: JointState) -> None:
-        try:
-            value = joint_arrays(msg)
-        except ValueError as exc:
-            self._warn(str(exc))
-            return
-        self._pairs.offer('joints', stamp_key(msg.header), value)
-
     def _compute(self, key: int, parts: dict[str, Any]) -> WrenchStamped:
         theta, theta_dot = parts['imu']
+        reference = self.reference()
         if self.odometry is None:
             inputs = (theta, theta_dot)
         else:
             angles, rates = parts['joints']
-            inputs = self.odometry.update(angles, rates, theta, theta_dot)
-        u = float(self.core.step(inputs, self.reference()))
+            x, x_dot = self.odometry.update(angles, rates, theta, theta_dot)
+            if self.lean is None:
+                inputs = (x, x_dot)
+            else:
+                inputs = (theta, theta_dot)
+                reference = self.lean(x, x_dot, float(self._scenario.x_ref_m), reference)
+        u = float(self.core.step(inputs, reference))
         self._steps += 1
         every = int(self.get_parameter('telemetry_every').value)
         if every and self._steps % every == 0:

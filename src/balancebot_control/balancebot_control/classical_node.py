@@ -24,24 +24,22 @@ from balancebot_control.interfaces import Observation, Reference
 from balancebot_control.registry import make_controller
 from balancebot_control.ros_conversions import (
     PairedInputs,
+    SampleInputsMixin,
     command_qos,
     controller_rng_for,
     descriptor,
     float_descriptor,
     grid_seconds,
-    imu_pitch,
     int_descriptor,
-    joint_arrays,
     load_node_scenario,
     make_wrench,
     run_node,
-    stamp_key,
 )
 
 CLASSICAL = ('lqr', 'pid')
 
 
-class ClassicalNode(Node):
+class ClassicalNode(SampleInputsMixin, Node):
     """LQR or PID on imu/data + joint_states -> wheel_torque_cmd (see module docstring)."""
 
     def __init__(self, node_name: str = 'classical', **kwargs: Any) -> None:
@@ -110,11 +108,6 @@ class ClassicalNode(Node):
                 float(values['theta_ref_deg']) if 'theta_ref_deg' in values else None)
         return SetParametersResult(successful=True)
 
-    def episode_seed(self) -> int:
-        """Seed of the controller generator: the ``seed`` parameter, or the scenario's."""
-        seed = int(self.get_parameter('seed').value)
-        return int(self._scenario.seed) if seed < 0 else seed
-
     def reset_controller(self) -> None:
         """Restore the controller state and the odometry origin."""
         self.controller.reset(controller_rng_for(self.episode_seed()))
@@ -127,20 +120,6 @@ class ClassicalNode(Node):
         response.success = True
         response.message = f'{self.controller.name} reset'
         return response
-
-    def _warn(self, text: str) -> None:
-        self.get_logger().warning(text, throttle_duration_sec=1.0)
-
-    def _on_imu(self, msg: Imu) -> None:
-        self._pairs.offer('imu', stamp_key(msg.header), imu_pitch(msg))
-
-    def _on_joints(self, msg: JointState) -> None:
-        try:
-            value = joint_arrays(msg)
-        except ValueError as exc:
-            self._warn(str(exc))
-            return
-        self._pairs.offer('joints', stamp_key(msg.header), value)
 
     def _compute(self, key: int, parts: dict[str, Any]) -> WrenchStamped:
         theta, theta_dot = parts['imu']

@@ -55,6 +55,15 @@ W_INIT_EPSILON = 1e-3
 #: Composite-error weights lambda (s) of the working variant, tilt and wheel: 0 = the paper's
 #: ``e = y_ref - y`` (measured: lambda = 0.1/1.0 s changed little; docs/dflc.md).
 DFLC_ERROR_RATE_WEIGHT = {'tilt': 0.0, 'wheel': 0.0}
+#: Position loop through the tilt reference (eq 18's time-varying ``theta_ref,k``; docs/dflc.md
+#: "Position loop"): ``theta_ref = theta_ref0 - clip(k_x (x - x_ref) + k_v x_dot, +-max)``.
+LEAN_K_X = 0.12                    # rad per m of position error
+LEAN_K_V = 0.23                    # rad per m/s of wheel speed
+LEAN_MAX_RAD = math.radians(1.5)   # bound of the lean, rad
+#: Default of the ``position_loop`` option of ``dflc``/``t1fnn``/``fcmac`` (lean reference +
+#: wheel antecedents fixed at the prior). The ROS tilt node also subscribes to joint_states for
+#: x, x_dot when it is on, so the graph still reproduces the core runner bit for bit.
+DFLC_POSITION_LOOP = True
 
 
 class LearningError(ControllerError):
@@ -429,20 +438,56 @@ def load_eta(path: Path | str, branch: str) -> dict[str, float]:
         raise LearningError(msg) from None
 
 
+class LeanReference:
+    """Drift-dependent tilt reference (the position loop of the working variants).
+
+    ``theta_ref = theta_ref0 - clip(k_x (x - x_ref) + k_v x_dot, -max_rad, max_rad)`` (rad):
+    a robot ahead of ``x_ref`` or rolling forward is asked to lean back, which is how an
+    inverted pendulum on wheels returns. Fed to the tilt branch as its ``theta_ref,k`` (eq 18),
+    so the tilt error ``e_theta = theta_ref - theta`` of the adaptation (11)-(14) carries the
+    position error and the learned torque offset can no longer hold the robot at any ``x``.
+
+    Parameters
+    ----------
+    k_x : rad per m of position error (>= 0).
+    k_v : rad per m/s of wheel speed (>= 0).
+    max_rad : bound of the lean, rad (> 0).
+
+    """
+
+    def __init__(self, k_x: float = LEAN_K_X, k_v: float = LEAN_K_V,
+                 max_rad: float = LEAN_MAX_RAD) -> None:
+        self.k_x = _finite('lean_k_x', k_x, non_negative=True)
+        self.k_v = _finite('lean_k_v', k_v, non_negative=True)
+        self.max_rad = _finite('lean_max', max_rad, positive=True)
+
+    def __call__(self, x_m: float, x_dot_mps: float, x_ref_m: float = 0.0,
+                 theta_ref_rad: float = 0.0) -> float:
+        """Tilt reference, rad, from the wheel position (m) and speed (m/s)."""
+        lean = self.k_x * (x_m - x_ref_m) + self.k_v * x_dot_mps
+        return theta_ref_rad - min(max(lean, -self.max_rad), self.max_rad)
+
+
 class FuzzyController:
     """Tilt branch + Wheel branch + fusion (eq 4): the DFLC and the fuzzy baselines.
 
     ``compute`` feeds ``(theta, theta_dot)`` with ``theta_ref`` to the tilt branch and
     ``(x, x_dot)`` with ``x_ref`` to the wheel branch, and fuses the two torque components.
+    With a ``lean`` (:class:`LeanReference`) the tilt branch tracks ``lean(x, x_dot, x_ref,
+    theta_ref)`` instead of the constant ``theta_ref`` (the branch API is unchanged: only the
+    reference argument of :meth:`FuzzyBranch.step` differs).
     """
 
     def __init__(self, name: str, tilt: FuzzyBranch, wheel: FuzzyBranch, fusion: TorqueFusion,
-                 description: str = '') -> None:
+                 description: str = '', *, lean: LeanReference | None = None) -> None:
         self.name = name
         self.tilt = tilt
         self.wheel = wheel
         self.fusion = fusion
         self.description = description
+        self.lean = lean
+        #: learning rates held at 0 per branch whatever is set later (the node honours it too)
+        self.frozen_eta: dict[str, tuple[str, ...]] = {'tilt': (), 'wheel': ()}
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
         """Restore initial parameters (eq 10 jitter from ``rng``) and clear the fall latch."""
@@ -452,7 +497,10 @@ class FuzzyController:
 
     def compute(self, obs: Observation, ref: Reference) -> float:
         """Total wheel torque command, N*m (adapts both branches)."""
-        u_theta = self.tilt.step((obs.theta_rad, obs.theta_dot_radps), ref.theta_rad)
+        theta_ref = ref.theta_rad
+        if self.lean is not None:
+            theta_ref = self.lean(obs.x_m, obs.x_dot_mps, ref.x_m, theta_ref)
+        u_theta = self.tilt.step((obs.theta_rad, obs.theta_dot_radps), theta_ref)
         u_x = self.wheel.step((obs.x_m, obs.x_dot_mps), ref.x_m)
         return self.fusion.fuse(u_theta, u_x, obs.theta_rad)
 
@@ -465,7 +513,8 @@ class FuzzyController:
 
 _CONTROLLER_OPTIONS = ('eta_w', 'eta_c', 'eta_sigma', 'alpha', 'error_rate_weight',
                        'error_rate_weight_tilt', 'error_rate_weight_wheel', 'prior', 'seed',
-                       'adapt', 'eta_file')
+                       'adapt', 'eta_file', 'position_loop', 'lean_k_x', 'lean_k_v',
+                       'lean_max_deg', 'wheel_antecedents')
 
 
 def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any,
@@ -474,7 +523,12 @@ def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any
 
     Options: ``eta_w, eta_c, eta_sigma`` (both branches, as in the paper), ``alpha``,
     ``error_rate_weight`` (both) or ``error_rate_weight_tilt``/``_wheel``, ``prior`` (bool; no LQR
-    prior if False), ``seed``, ``adapt`` (bool), ``eta_file`` (ROS parameters YAML of etas).
+    prior if False), ``seed``, ``adapt`` (bool), ``eta_file`` (ROS parameters YAML of etas),
+    ``position_loop`` (bool; default :data:`DFLC_POSITION_LOOP`, always False for
+    ``dflc-literal``): the tilt branch tracks :class:`LeanReference` (``lean_k_x`` rad/m,
+    ``lean_k_v`` rad/(m/s), ``lean_max_deg``) and ``wheel_antecedents`` (bool, default
+    ``not position_loop``) False fixes the wheel centres/spreads at the prior
+    (wheel ``eta_c = eta_sigma = 0``, applied after every eta option; docs/dflc.md).
     """
     unknown = sorted(set(options) - set(_CONTROLLER_OPTIONS))
     if unknown:
@@ -483,6 +537,15 @@ def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any
         raise LearningError(msg)
     alpha = _finite('alpha', options.get('alpha', ALPHA))
     use_prior = bool(options.get('prior', True))
+    position_loop = bool(options.get('position_loop',
+                                     DFLC_POSITION_LOOP and learner != 'dflc-literal'))
+    wheel_antecedents = bool(options.get('wheel_antecedents', not position_loop))
+    lean = None
+    if position_loop:
+        lean = LeanReference(options.get('lean_k_x', LEAN_K_X),
+                             options.get('lean_k_v', LEAN_K_V),
+                             math.radians(_finite('lean_max_deg', options.get(
+                                 'lean_max_deg', math.degrees(LEAN_MAX_RAD)), positive=True)))
     branches = {}
     for branch in BRANCHES:
         opts = branch_options(branch, learner, scenario if use_prior else None, alpha)
@@ -496,12 +559,18 @@ def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any
         for key in ('error_rate_weight', f'error_rate_weight_{branch}'):
             if key in options:
                 opts['error_rate_weight'] = options[key]
+        if branch == 'wheel' and not wheel_antecedents:
+            opts['eta_c'] = 0.0
+            opts['eta_sigma'] = 0.0
         opts['seed'] = int(options.get('seed', scenario.seed if scenario is not None else 0))
         branches[branch] = FuzzyBranch(**opts)
         branches[branch].adapt = bool(options.get('adapt', True))
     fall = math.radians(float(scenario.fall_limit_deg)) if scenario is not None else math.inf
     fusion = TorqueFusion(alpha, _torque_limit(scenario), fall)
-    return FuzzyController(name, branches['tilt'], branches['wheel'], fusion)
+    controller = FuzzyController(name, branches['tilt'], branches['wheel'], fusion, lean=lean)
+    if not wheel_antecedents:
+        controller.frozen_eta['wheel'] = ('eta_c', 'eta_sigma')
+    return controller
 
 
 def make_dflc_controller(scenario: Any, **options: Any) -> FuzzyController:

@@ -53,7 +53,8 @@ def pitch_to_quaternion(theta_rad: float) -> tuple[float, float, float, float]:
 
     ``y = sin(theta/2)`` is nudged by a few ulps (the quaternion stays unit to ~1e-16) until
     :func:`quaternion_to_pitch` returns ``theta_rad`` bit for bit, so the tilt crosses the graph
-    without float noise (the lockstep graph reproduces the core runner exactly).
+    without float noise (the lockstep graph reproduces the core runner exactly). Exact for every
+    normal float; a subnormal tilt (< 2.2e-308 rad) may come back one step of 5e-324 off.
     """
     theta = float(theta_rad)
     half = 0.5 * theta
@@ -358,3 +359,35 @@ class PairedInputs:
         """Slots still missing for a pending stamp (all slots if unknown)."""
         parts = self._pending.get(key, {})
         return [s for s in self.slots if s not in parts]
+
+
+class SampleInputsMixin:
+    """Callbacks shared by the nodes that pair ``imu/data`` with ``joint_states`` by stamp.
+
+    The node sets ``self._pairs`` (a :class:`PairedInputs` with slots ``imu`` and, if it
+    subscribes them, ``joints``) and ``self._scenario``; the mixin needs ``get_logger`` and
+    ``get_parameter`` from ``rclpy.node.Node`` (listed after it in the bases) and imports no rclpy.
+    """
+
+    _pairs: PairedInputs
+    _scenario: Any
+
+    def _warn(self, text: str) -> None:
+        """Throttled warning (1 s): callbacks never throw, they warn and skip the sample."""
+        self.get_logger().warning(text, throttle_duration_sec=1.0)  # type: ignore[attr-defined]
+
+    def _on_imu(self, msg: Any) -> None:
+        self._pairs.offer('imu', stamp_key(msg.header), imu_pitch(msg))
+
+    def _on_joints(self, msg: Any) -> None:
+        try:
+            value = joint_arrays(msg)
+        except ValueError as exc:
+            self._warn(str(exc))
+            return
+        self._pairs.offer('joints', stamp_key(msg.header), value)
+
+    def episode_seed(self) -> int:
+        """Seed of the controller generator: the ``seed`` parameter, or the scenario's."""
+        seed = int(self.get_parameter('seed').value)  # type: ignore[attr-defined]
+        return int(self._scenario.seed) if seed < 0 else seed

@@ -9,7 +9,12 @@ import pytest
 from balancebot_control.interfaces import ControllerError, Observation, Reference
 from balancebot_control.learning import (
     DEFAULT_ETA_FILE,
+    DFLC_POSITION_LOOP,
+    LEAN_K_V,
+    LEAN_K_X,
+    LEAN_MAX_RAD,
     FuzzyBranch,
+    LeanReference,
     LearningError,
     branch_options,
     load_eta,
@@ -42,9 +47,15 @@ def test_factories_build_and_are_deterministic(name, case1):
 
 
 def test_eta_options_reach_both_branches(case1):
-    ctl = make_controller('dflc', case1, eta_w=2e-3, eta_c=3e-4, eta_sigma=4e-5)
+    eta = {'eta_w': 2e-3, 'eta_c': 3e-4, 'eta_sigma': 4e-5}
+    ctl = make_controller('dflc', case1, position_loop=False, **eta)
     for br in (ctl.tilt, ctl.wheel):
-        assert br.eta == {'eta_w': 2e-3, 'eta_c': 3e-4, 'eta_sigma': 4e-5}
+        assert br.eta == eta
+    # Default (position loop): the wheel antecedents stay at the prior whatever eta says.
+    ctl = make_controller('dflc', case1, **eta)
+    assert ctl.tilt.eta == eta
+    assert ctl.wheel.eta == {'eta_w': 2e-3, 'eta_c': 0.0, 'eta_sigma': 0.0}
+    assert ctl.frozen_eta == {'tilt': (), 'wheel': ('eta_c', 'eta_sigma')}
     with pytest.raises(ControllerError, match='eta_c'):
         make_controller('dflc', case1, eta_c=1.0)
     with pytest.raises(ControllerError, match='unknown option'):
@@ -99,3 +110,66 @@ def test_dflc_balances_with_runner(case, seed):
     traj = run_episode(load_scenario(case), 'dflc', seed=seed)
     assert not traj.fallen
     assert abs(math.degrees(traj.state[-1, 2])) < 10.0
+
+
+def test_lean_reference_sign_bound_and_validation():
+    lean = LeanReference(0.12, 0.23, math.radians(1.5))
+    # Ahead of x_ref or rolling forward -> asked to lean back (negative theta_ref).
+    assert lean(0.1, 0.0) == pytest.approx(-0.012)
+    assert lean(0.0, -0.1) == pytest.approx(0.023)
+    assert lean(0.3, 0.0, x_ref_m=0.2, theta_ref_rad=0.01) == pytest.approx(0.01 - 0.012)
+    assert lean(50.0, 3.0) == pytest.approx(-math.radians(1.5))
+    assert lean(-50.0, -3.0) == pytest.approx(math.radians(1.5))
+    assert LeanReference(0.0, 0.0)(5.0, 5.0, theta_ref_rad=0.02) == 0.02
+    with pytest.raises(LearningError, match='lean_k_x'):
+        LeanReference(-1.0, 0.2)
+    with pytest.raises(LearningError, match='lean_max'):
+        LeanReference(0.1, 0.2, 0.0)
+
+
+@pytest.mark.parametrize('learner', ['dflc', 't1fnn', 'fcmac'])
+def test_position_loop_feeds_the_lean_to_the_tilt_branch(learner, case1):
+    obs = Observation(0.0, 0.15, 0.05, math.radians(2.0), 0.0)
+    ref = Reference(x_m=0.05, theta_rad=0.0)
+    on = make_controller(learner, case1, position_loop=True, eta_c=2e-3)
+    on.reset(np.random.default_rng(3))
+    on.compute(obs, ref)
+    want = -(LEAN_K_X * 0.10 + LEAN_K_V * 0.05)
+    assert abs(want) < LEAN_MAX_RAD
+    assert on.tilt.last_error == pytest.approx(want - obs.theta_rad)
+    assert on.wheel.last_error == pytest.approx(ref.x_m - obs.x_m)
+    # Wheel antecedents fixed at the prior (after every eta option), tilt keeps its rates.
+    assert on.wheel.eta['eta_c'] == 0.0 and on.wheel.eta['eta_sigma'] == 0.0
+    assert on.wheel.eta['eta_w'] > 0.0 and on.tilt.eta['eta_c'] == 2e-3
+    off = make_controller(learner, case1, position_loop=False)
+    off.reset(np.random.default_rng(3))
+    off.compute(obs, ref)
+    assert off.lean is None
+    assert off.tilt.last_error == pytest.approx(-obs.theta_rad)
+    assert off.wheel.eta['eta_c'] > 0.0
+    both = make_controller(learner, case1, position_loop=True, wheel_antecedents=True,
+                           lean_k_x=0.0, lean_k_v=0.0)
+    both.compute(obs, ref)
+    assert both.tilt.last_error == pytest.approx(-obs.theta_rad)
+    assert both.wheel.eta['eta_c'] > 0.0
+    assert (make_controller(learner, case1).lean is not None) == DFLC_POSITION_LOOP
+
+
+def test_literal_variant_never_gets_the_position_loop_by_default(case1):
+    ctl = make_controller('dflc-literal', case1)
+    assert ctl.lean is None
+    assert ctl.wheel.eta == ctl.tilt.eta
+
+
+@pytest.mark.parametrize('seed', range(2))
+@pytest.mark.parametrize('case', ['case1', 'case2'])
+def test_position_loop_balances_and_bounds_the_drift(case, seed):
+    from balancebot_tuner.episode import run_episode
+
+    scenario = load_scenario(case)
+    traj = run_episode(scenario, 'dflc', seed=seed, controller_options={'position_loop': True})
+    assert not traj.fallen
+    x_err = traj.state[:, 0] - scenario.x_ref_m
+    # Without the loop these seeds end 1.4-2.6 m away (docs/dflc.md); LQR within 0.1 m.
+    assert abs(x_err[-1]) < 0.3
+    assert float(np.sqrt(np.mean(x_err ** 2))) < 0.5

@@ -57,8 +57,9 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # Ground truth and applied torque keep a history for late joiners (a recorder starting together
-# with the plant still gets sample 0).
-TRUTH_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+# with the plant still gets sample 0 even when DDS discovery takes seconds on a loaded machine:
+# 1000 samples = a whole 10 s episode at 100 Hz).
+TRUTH_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 

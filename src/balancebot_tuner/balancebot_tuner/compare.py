@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from balancebot_tuner.metrics import DEFAULT_BAND_DEG, DEFAULT_HOLD_S
+
 #: Paper Table 3 (RMSE, compute time) and Table 4 (settling, overshoot, peak after impulse).
 PAPER = {
     't1fnn': {'compute_us': 13.0,
@@ -51,7 +53,7 @@ TABLE_METRICS = (
     ('overshoot_deg', 'overshoot (deg)', 2),
     ('peak_after_impulse_deg', 'peak after impulse (deg)', 2),
     ('recovery_time_s', 'recovery (s)', 2),
-    ('effort_integral_nms', 'effort int|u|dt (N*m*s)', 2),
+    ('effort_integral_nms', 'effort: integral of abs(u) dt (N*m*s)', 2),
     ('u_max_nm', 'max abs u (N*m)', 2),
     ('final_drift_m', 'final drift abs x (m)', 2),
     ('x_rms_m', 'x RMS (m)', 2),
@@ -128,8 +130,9 @@ def render_markdown(result: dict[str, Any]) -> str:
              f"Seeds 0..{result['seeds'] - 1} per scenario; cells are **mean ± std (worst)** over "
              'the episodes where the metric is defined (worst = max; falls end an episode). '
              "Paper values (Tables 3-4) are in brackets; the paper's MJaya-DFLC row is set "
-             'beside our dflc and mjaya-dflc. Metrics: docs/metrics.md (true state, 1 deg '
-             'settling band). Compute time: median us per control step of `compute` (both '
+             'beside our dflc and mjaya-dflc. Metrics: docs/metrics.md (true state, '
+             f'{DEFAULT_BAND_DEG:g} deg settling band held {DEFAULT_HOLD_S:g} s). Compute time: '
+             'median us per control step of `compute` (both '
              'branches, adaptation and fusion), all controllers measured in one process '
              f"({result['timing_scenario']}, seed {result['plot_seed']}).", '']
     for sc in result['scenarios']:
@@ -188,14 +191,25 @@ def disagreement_notes(result: dict[str, Any]) -> list[str]:
                  for c in result['controllers']}
         fuzzy = {c: v for c, v in drift.items() if c in PAPER_ROW and v is not None}
         if fuzzy:
-            notes.append(
-                f'- {sc}: final wheel drift (mean) '
-                + ', '.join(f'{c} {v:.2f} m' for c, v in drift.items() if v is not None)
-                + '. The fuzzy controllers buy their lower tilt RMSE with position: the '
-                "online adaptation of the tilt branch's centres/spreads (12)-(14) learns a "
-                'torque offset that the saturated wheel branch cannot overcome, so the robot '
-                'rolls away (docs/dflc.md, "Adaptation versus position"). The paper\'s Figs 9/14 '
-                'show bounded drift; we do not reproduce that with its laws and Table 1 rates.')
+            xrms = {c: result['aggregate'][sc][c].get('x_rms_m', {}).get('mean')
+                    for c in result['controllers']}
+            measured = (f'- {sc}: final wheel drift (mean) '
+                        + ', '.join(f'{c} {v:.2f} m' for c, v in drift.items() if v is not None)
+                        + '; x RMS (mean) '
+                        + ', '.join(f'{c} {v:.2f} m' for c, v in xrms.items() if v is not None)
+                        + '.')
+            if max(fuzzy.values()) > 0.3:
+                why = (' Some fuzzy controllers roll away: the online adaptation of the tilt '
+                       "branch's centres/spreads (12)-(14) learns a torque offset that the "
+                       'saturated wheel branch cannot overcome (docs/dflc.md, "Adaptation versus '
+                       'position").')
+            else:
+                why = (' The drift of the fuzzy controllers is bounded by the position loop '
+                       'through theta_ref (docs/dflc.md, a deviation from the paper); without it '
+                       'they roll away by metres. Their x RMS stays several times the LQR/PID '
+                       "one: the wheel branch's share of the torque (1 - alpha) saturates a few "
+                       'centimetres from x_ref.')
+            notes.append(measured + why)
     lqr = result['aggregate'][result['scenarios'][0]].get('lqr')
     kick = result.get('impulse_kick')
     if lqr and kick:

@@ -45,6 +45,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+from balancebot_sim.node_main import spin_until
 
 from balancebot_tuner.checkpoint import (
     CheckpointError,
@@ -298,13 +299,7 @@ class GraphEpisodeRunner:
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         """spin_once(0.05) until ``done()`` or the timeout (no spin_until_future_complete)."""
-        end = time.monotonic() + timeout_s
-        while not done():
-            self._check_cancel()
-            if time.monotonic() > end:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
+        return spin_until(self.executor, done, timeout_s, check=self._check_cancel)
 
     def missing_nodes(self) -> list[str]:
         """Graph nodes the tuner needs that are not in the ROS graph (node names)."""

@@ -102,7 +102,17 @@ def _branch_eta(executor, probe, node):
 
 def test_small_run_completes_and_matches_the_offline_objective(graph, tmp_path):
     runner, _ctx, executor, probe, tuner = graph
-    _set(tuner, population=4, iterations=3, output_dir=str(tmp_path / 'graph'), fresh=True)
+    # Generous timeouts here: on this shared 2-core machine a 2 s service or stall timeout can
+    # fire under load, and this test counts retries (the fault tests use the short ones).
+    _set(tuner, population=4, iterations=3, output_dir=str(tmp_path / 'graph'), fresh=True,
+         service_timeout_s=20.0, stall_timeout_s=20.0)
+    try:
+        _small_run_matches_the_offline_objective(runner, executor, probe, tuner, tmp_path)
+    finally:
+        _set(tuner, service_timeout_s=2.0, stall_timeout_s=2.0)
+
+
+def _small_run_matches_the_offline_objective(runner, executor, probe, tuner, tmp_path):
     statuses = []
     from balancebot_control.ros_conversions import latched_qos
     from std_msgs.msg import String

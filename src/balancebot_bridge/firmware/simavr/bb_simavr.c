@@ -15,6 +15,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "avr_ioport.h"
 #include "avr_twi.h"
@@ -164,6 +165,10 @@ int main(int argc, char **argv) {
   }
   printf("DONE %.3f %.3f state %d\n", sim_s, now_s() - t0, state);
   fflush(stdout);
-  /* No uart_pty_stop(): it signals its thread with SIGINT, which ends the whole process. */
-  return state == cpu_Crashed ? 1 : 0;
+  /* No uart_pty_stop(): it signals its thread with SIGINT, which ends the whole process. And
+   * no return/exit(): the exit handlers tear simavr down while the uart_pty thread may still
+   * be in select() on a closed fd, which glibc aborts on ("bit out of range 0 - FD_SETSIZE on
+   * fd_set", seen under load). _exit() ends every thread at once. */
+  fflush(NULL);
+  _exit(state == cpu_Crashed ? 1 : 0);
 }
