@@ -111,11 +111,16 @@ class _Client:
 
 def default_out(population: int, iterations: int, seeds: Sequence[int], scenario: str,
                 duration_s: float) -> Path:
-    """``results/tune_service/<scenario>-p<P>-k<K>-s<seeds>[-d<duration>]``."""
+    """``results/tune_service/<scenario>-p<P>-k<K>-s<seeds>[-d<duration>]-<code fingerprint>``.
+
+    The same settings with the same simulator/controller code resume; changed code starts anew.
+    """
+    from balancebot_tuner.checkpoint import code_fingerprint
+
     tag = f'{Path(scenario).stem}-p{population}-k{iterations}-s{"_".join(map(str, seeds))}'
     if duration_s > 0.0:
         tag += f'-d{duration_s:g}'
-    return Path('results') / 'tune_service' / tag
+    return Path('results') / 'tune_service' / f'{tag}-{code_fingerprint()}'
 
 
 def tuner_spec(**overrides: Any) -> NodeSpec:

@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import json
 import os
 import tempfile
@@ -93,3 +95,37 @@ class EpisodeJournal:
                 fh.write(json.dumps({'key': key, 'j': j}) + '\n')
             fh.flush()
             os.fsync(fh.fileno())
+
+
+def code_fingerprint() -> str:
+    """sha256 (12 hex) of the simulator, controller and runner sources that J depends on.
+
+    Stored in the checkpoint, summary and params-file header: a tuned eta is stale once the
+    fingerprint of the current tree differs.
+    """
+    digest = hashlib.sha256()
+    for package in ('balancebot_sim', 'balancebot_control'):
+        root = Path(importlib.import_module(package).__file__).resolve().parent
+        for path in sorted(root.glob('*.py')):
+            if path.name.endswith('_node.py') or path.name == 'ros_conversions.py':
+                continue  # ROS adapters do not change J
+            digest.update(f'{package}/{path.name}'.encode())
+            digest.update(path.read_bytes())
+    here = Path(__file__).resolve().parent  # episode.py and objective.py live beside us
+    for name in ('episode.py', 'objective.py'):
+        digest.update(name.encode())
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def require_same_code(ckpt: dict[str, Any], path: Path, fingerprint: str, hint: str) -> None:
+    """Refuse to resume a checkpoint computed by other simulator/controller code.
+
+    Its journaled J values would silently mix with new ones; ``hint`` says how to start over.
+    """
+    old = ckpt.get('code_fingerprint')
+    if old != fingerprint:
+        msg = (f'{path}: the simulator/controller sources changed since this checkpoint '
+               f'(code fingerprint {old} -> {fingerprint}); its finished episodes are not valid '
+               f'for the current code: {hint}')
+        raise CheckpointError(msg)

@@ -50,7 +50,9 @@ from balancebot_sim.node_main import spin_until
 from balancebot_tuner.checkpoint import (
     CheckpointError,
     EpisodeJournal,
+    code_fingerprint,
     read_json,
+    require_same_code,
     write_json_atomic,
 )
 from balancebot_tuner.evaluation import EvaluationEngine
@@ -617,12 +619,15 @@ def run_tuning(settings: TuneSettings, runner: Runner | None, *, controller: str
         journal.path.unlink(missing_ok=True)
     optimizer = MJaya(settings.bounds(), config, np.random.default_rng(settings.optimizer_seed))
     elapsed_before, resumed = 0.0, False
+    fingerprint = code_fingerprint()
     if ckpt_path.exists():
         ckpt = read_json(ckpt_path)
         if ckpt.get('config') != run_config:
             msg = (f'{ckpt_path}: checkpoint belongs to a run with different settings; use the '
                    'same parameters, another output_dir, or fresh:=true')
             raise CheckpointError(msg)
+        require_same_code(ckpt, ckpt_path, fingerprint,
+                          'set fresh:=true (tune_service --fresh) or another output_dir')
         optimizer.load_state_dict(ckpt['optimizer'])
         elapsed_before = float(ckpt.get('seconds', 0.0))
         resumed = True
@@ -667,7 +672,8 @@ def run_tuning(settings: TuneSettings, runner: Runner | None, *, controller: str
 
     def checkpoint(opt: MJaya, record: IterationRecord) -> None:
         write_json_atomic(ckpt_path, {'config': run_config, 'optimizer': opt.state_dict(),
-                                      'seconds': seconds(), 'j_default': j_default})
+                                      'seconds': seconds(), 'j_default': j_default,
+                                      'code_fingerprint': fingerprint})
         write_history(out, opt.history, {'config': run_config, 'j_default': j_default})
         best = dict(zip(ETA_NAMES, record.best_ever_eta, strict=True))
         say(f'iteration {record.iteration + 1}/{config.iterations}: best J = '

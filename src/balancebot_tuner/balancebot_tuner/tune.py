@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import importlib
 import json
 import math
@@ -30,7 +29,9 @@ import numpy as np
 from balancebot_tuner.checkpoint import (
     CheckpointError,
     EpisodeJournal,
+    code_fingerprint,
     read_json,
+    require_same_code,
     write_json_atomic,
 )
 from balancebot_tuner.evaluation import EvaluationEngine
@@ -252,27 +253,6 @@ def default_eta(controller: str, scenario: Any) -> dict[str, float] | None:
     return {k: float(eta[k]) for k in ETA_NAMES}
 
 
-def code_fingerprint() -> str:
-    """sha256 (12 hex) of the simulator, controller and runner sources that J depends on.
-
-    Stored in the checkpoint, summary and params-file header: a tuned eta is stale once the
-    fingerprint of the current tree differs.
-    """
-    digest = hashlib.sha256()
-    for package in ('balancebot_sim', 'balancebot_control'):
-        root = Path(importlib.import_module(package).__file__).resolve().parent
-        for path in sorted(root.glob('*.py')):
-            if path.name.endswith('_node.py') or path.name == 'ros_conversions.py':
-                continue  # ROS adapters do not change J
-            digest.update(f'{package}/{path.name}'.encode())
-            digest.update(path.read_bytes())
-    here = Path(__file__).resolve().parent
-    for name in ('episode.py', 'objective.py'):
-        digest.update(name.encode())
-        digest.update((here / name).read_bytes())
-    return digest.hexdigest()[:12]
-
-
 def _load_scenarios(names: Sequence[str]) -> list[Any]:
     from balancebot_sim.scenario import load_scenario
     return [load_scenario(n) for n in names]
@@ -324,10 +304,7 @@ def run_args(args: argparse.Namespace) -> dict[str, Any]:
         optimizer.load_state_dict(ckpt['optimizer'])
         elapsed_before = float(ckpt.get('seconds', 0.0))
         resumed = True
-        if ckpt.get('code_fingerprint') != fingerprint:
-            print(f'tune: warning: simulator/controller sources changed since the checkpoint '
-                  f'({ckpt.get("code_fingerprint")} -> {fingerprint}); journaled episodes were '
-                  f'computed with the old code (use --fresh to start over)', file=sys.stderr)
+        require_same_code(ckpt, ckpt_path, fingerprint, 'use --fresh or another --out')
     cache = journal.load()
     n_journaled = len(cache)
 

@@ -117,6 +117,18 @@ def test_cli_rejects_checkpoint_of_other_settings(tmp_path: Path,
     assert main([*_tune_args(tmp_path, '--no-plots'), '--weight', 'q_z=1']) == 2
 
 
+def test_cli_refuses_to_resume_a_checkpoint_of_other_code(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(_tune_args(tmp_path, '--no-plots')) == 0
+    ckpt_path = tmp_path / 'checkpoint.json'
+    ckpt = json.loads(ckpt_path.read_text())
+    ckpt['code_fingerprint'] = '000000000000'
+    ckpt_path.write_text(json.dumps(ckpt))
+    assert main(_tune_args(tmp_path, '--no-plots')) == 2
+    assert 'sources changed' in capsys.readouterr().err
+    assert main([*_tune_args(tmp_path, '--no-plots'), '--fresh']) == 0
+
+
 def test_atomic_write_and_torn_journal(tmp_path: Path) -> None:
     target = tmp_path / 'c.json'
     write_json_atomic(target, {'a': 1})
