@@ -42,6 +42,7 @@ def _diagnostics_listener(context: Any) -> tuple[Any, dict[str, str]]:
 
     node = Node('hil_monitor', context=context)
     latest: dict[str, str] = {}
+    snapshots = [0]   # /diagnostics snapshots of the bridge received so far
 
     def on_diag(msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -51,6 +52,8 @@ def _diagnostics_listener(context: Any) -> tuple[Any, dict[str, str]]:
                 latest['_level'] = str(int.from_bytes(status.level, 'little')
                                        if isinstance(status.level, bytes) else status.level)
                 latest['_message'] = status.message
+                latest['_snapshot'] = str(int(snapshots[0]) + 1)
+                snapshots[0] += 1
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     return node, latest
@@ -140,9 +143,12 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
             died = graph.dead()
             if died:
                 break
-        # One more diagnostics period so that the link figures cover the whole episode.
-        drain = time.monotonic() + 1.2
-        while time.monotonic() < drain and not died:
+        # The link figures must cover the whole episode: the second /diagnostics snapshot
+        # received after the end was composed at least one period after it (bounded wait).
+        seen = int(latest.get('_snapshot', 0))
+        drain = time.monotonic() + 10.0
+        while (time.monotonic() < drain and not died and board.done.is_set()
+               and int(latest.get('_snapshot', 0)) < seen + 2):
             executor.spin_once(timeout_sec=0.05)
     finally:
         if runner == 'one':

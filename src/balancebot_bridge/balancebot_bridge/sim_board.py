@@ -23,9 +23,9 @@ Modes: ``realtime`` (timer-driven at 1/Ts on the wall clock, like the real board
 a missing answer within ``lockstep_timeout_s`` counts as a watchdog expiry).
 
 Fault injection (tests): bit flips, dropped bytes and garbage bursts on either direction (rates per
-byte / per frame, from an injected numpy Generator), :meth:`SimBoard.cut` (link silent for a
-while, port stays), :meth:`SimBoard.unplug` / :meth:`SimBoard.replug` (port disappears and comes
-back under the same symlink).
+byte / per frame, from an injected numpy Generator, until the episode ends), :meth:`SimBoard.cut`
+(link silent for a while, port stays), :meth:`SimBoard.unplug` / :meth:`SimBoard.replug` (port
+disappears and comes back under the same symlink).
 """
 
 from __future__ import annotations
@@ -283,6 +283,8 @@ class SimBoard:
     def _inject(self, data: bytes, faults: LinkFaults, tx: bool) -> bytes:
         if not (faults.bit_flip_per_byte or faults.drop_per_byte or faults.garbage_per_frame):
             return data
+        if self.done.is_set():
+            return data   # faults cover the episode: the counts then match the bridge's
         out = bytearray()
         altered = False
         if faults.garbage_per_frame and self.rng.random() < faults.garbage_per_frame:

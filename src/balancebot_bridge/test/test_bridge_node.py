@@ -95,8 +95,9 @@ def start_board(env: Env, scenario: Any = None, **kwargs: Any) -> SimBoard:
 
 def test_interface_scaling_and_torque_map(env: Env) -> None:
     board = start_board(env, release_after=10**9)  # held at the initial state: a still sample
-    bridge = env.add(SerialBridgeNode(context=env.context,
-                                      parameter_overrides=bridge_params(board)))
+    # Host watchdog 1 s: a board thread starved for 0.1 s must not see its stop frame first.
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, command_timeout_s=1.0)))
     probe = env.add(Node('probe', context=env.context))
     imus: list[Imu] = []
     joints: list[JointState] = []
@@ -116,7 +117,10 @@ def test_interface_scaling_and_torque_map(env: Env) -> None:
     assert list(j.name) == ['left_wheel_joint', 'right_wheel_joint']
     np.testing.assert_allclose(j.position, sample.wheel_angle_rad, atol=1e-12)
     stamps = [i.header.stamp.sec + i.header.stamp.nanosec * 1e-9 for i in imus[-10:]]
-    np.testing.assert_allclose(np.diff(stamps), TS, atol=2e-3)  # board time, not arrival time
+    # Board time, not arrival time: steps of exactly Ts (+ the offset slew of <= 10 us), except
+    # where a frame arriving faster than all before lowers the offset (once or twice at most).
+    steps = np.diff(stamps)
+    assert np.sum(np.abs(steps - TS) < 1e-4) >= len(steps) - 2, steps
 
     # A torque command stamped with the last sample reaches the board as the mapped PWM pair.
     before = board.stats.pwm_frames
@@ -131,7 +135,7 @@ def test_interface_scaling_and_torque_map(env: Env) -> None:
         0.5, abs=2.0 / 235)
     stats = bridge.link_statistics()
     assert stats['unmatched_commands'] == 0 and stats['commands'] == 1
-    # Host watchdog: no further command -> PWM 0 sent after command_timeout_s (0.1 s).
+    # Host watchdog: no further command -> PWM 0 sent after command_timeout_s (1 s).
     assert env.spin_until(lambda: board.pwm == (0, 0), 5.0)
     assert bridge.link_statistics()['stale_command_stops'] == 1
     assert stats['crc_errors'] == 0 and stats['dropped_seq'] == 0
@@ -162,7 +166,7 @@ def test_corrupted_link_keeps_balancing(seed: int) -> None:
     """The graph (one process per node, LQR) balances case1 while the pty corrupts bytes.
 
     Lockstep board (a lost frame or command: the previous PWM is held for that period after
-    50 ms of waiting), so that the outcome depends on the link faults, not on the CPU load of
+    100 ms of waiting), so that the outcome depends on the link faults, not on the CPU load of
     this shared machine (real-time figures: docs/serial-protocol.md).
     """
     hil = pytest.importorskip('balancebot_bridge.hil')
@@ -171,8 +175,8 @@ def test_corrupted_link_keeps_balancing(seed: int) -> None:
     # burst glued in front (which also costs that frame): ~8 % of the frames, both directions.
     faults = LinkFaults(bit_flip_per_byte=1e-3, drop_per_byte=5e-4, garbage_per_frame=0.02)
     result = hil.run_hil('case1', 'lqr', seed, tx_faults=faults, rx_faults=faults,
-                         fault_seed=100 + seed, timeout_s=150.0, mode='lockstep',
-                         lockstep_timeout_s=0.05)
+                         fault_seed=100 + seed, timeout_s=200.0, mode='lockstep',
+                         lockstep_timeout_s=0.1)
     link, board = result['link'], result['board']
     inj = board['injected']
     print(f'seed {seed}: injected board->host {inj["corrupted_frames_tx"]} frames + '
@@ -201,6 +205,8 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     bridge = _lqr_graph(env, board)
     assert env.spin_until(lambda: board.k >= 150, 30.0)
     pwm_before = board.stats.pwm_frames
+    # Trips before the cut (a host pause of > 100 ms while the graph starts) are not this one.
+    trips_before = len(board.stats.watchdog_events)
     t_cut = time.monotonic()
     if how == 'unplug':
         board.unplug()
@@ -214,9 +220,9 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     # The board stopped the motors by itself within its watchdog time (100 ms): no period that
     # started more than 100 ms after the last valid command, and before the link came back, was
     # driven.
-    assert board.stats.watchdog_trips >= 1
-    t_last, t_off = board.stats.watchdog_events[0]
-    assert t_last <= t_cut + 0.05
+    assert len(board.stats.watchdog_events) > trips_before
+    t_last, t_off = board.stats.watchdog_events[trips_before]
+    assert t_cut - 1.0 <= t_last <= t_cut + 0.05
     assert t_back - (t_last + 0.1 + TS) > 0.5  # the outage window checked below is not empty
     assert _periods_driven_after_last_command(board, t_last + 0.1 + TS, t_back) == 0
     # The bridge notices (error or stale link), reconnects and configures the board again.

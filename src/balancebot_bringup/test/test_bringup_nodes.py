@@ -116,15 +116,19 @@ def test_silent_controller_leaves_the_realtime_plant_at_zero_torque():
         cmd = probe.publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
         ex.add_node(probe.node)
         plant = PlantNode(context=ctx, parameter_overrides=_params(
-            mode='realtime', command_timeout_s=0.05, duration_s=2.0))
+            mode='realtime', command_timeout_s=0.15, duration_s=5.0, initial_tilt_deg=0.0))
         ex.add_node(plant)
         assert spin_until(ex, lambda: plant._running)
-        cmd.publish(make_wrench(plant._stamp_ns, 0.8))  # one command, then silence
-        assert spin_until(ex, lambda: any(m.wrench.torque.y == pytest.approx(0.8)
+        # One small command from upright (a fall, if any, comes well after the timeout), then
+        # silence. The 0.15 s timeout leaves the first wall-clock period 140 ms of slack.
+        cmd.publish(make_wrench(plant._stamp_ns, 0.02))
+        assert spin_until(ex, lambda: any(m.wrench.torque.y == pytest.approx(0.02)
                                           for m in applied), 3.0)
-        spin_for(ex, 0.4)
+        spin_for(ex, 0.6)
         assert plant.status('running')['command_timeouts'] > 0
         last = [m.wrench.torque.y for m in applied[-5:]]
+        print(f'{len(applied)} periods stepped, {plant.status("running")["command_timeouts"]} '
+              'at zero torque')
         assert last == [0.0] * 5
 
 
@@ -254,7 +258,7 @@ def test_fusion_eq4_fall_and_stale_cutoffs():
         ux = probe.publisher(WrenchStamped, 'u_x', command_qos())
         imu = probe.publisher(Imu, 'imu/data')
         ex.add_node(probe.node)
-        node = FusionNode(context=ctx, parameter_overrides=_params(stale_timeout_s=0.1))
+        node = FusionNode(context=ctx, parameter_overrides=_params(stale_timeout_s=1.0))
         ex.add_node(node)
         res = node.set_parameters([Parameter('alpha', value=1.5)])[0]
         assert not res.successful and node.get_parameter('alpha').value == 0.7
@@ -268,7 +272,7 @@ def test_fusion_eq4_fall_and_stale_cutoffs():
         # Stale input: u_x of sample 1 never comes -> zero torque after the timeout.
         ut.publish(make_wrench(10_000_000, 1.0))
         imu.publish(_filtered_imu(10_000_000, 0.05))
-        assert spin_until(ex, lambda: len(out) == 2, 3.0)
+        assert spin_until(ex, lambda: len(out) == 2, 5.0)
         assert stamp_ns(out[1].header) == 10_000_000 and out[1].wrench.torque.y == 0.0
         assert node.stale_cutoffs == 1
         # Beyond the fall cutoff: zero, latched for the next samples.

@@ -72,7 +72,9 @@ def test_recorded_bag_reads_back_with_rosbags(tmp_path):
     assert last['state'] == 'finished' and last['k'] == 50
     raw = msgs['/imu/data_raw']
     assert raw[0][1].header.frame_id == 'imu_link'
-    assert [t for t, _ in raw[:3]] == [0, 10_000_000, 20_000_000]  # bag time = sample time
+    # Bag time = sample time (a sample the plant re-sent after a host pause repeats its stamp).
+    assert sorted({t for t, _ in raw})[:3] == [0, 10_000_000, 20_000_000]
+    assert all(t == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for t, m in raw)
     # Message definitions are stored with each connection (needed by ros2 bag play/info).
     from rosbags.rosbag2 import Reader
 

@@ -116,6 +116,7 @@ class TuneSettings:
     command_topic: str = 'wheel_torque_cmd'
     service_timeout_s: float = 2.0
     stall_timeout_s: float = 5.0
+    startup_timeout_s: float = 30.0
     episode_timeout_s: float = 300.0
 
     def check(self) -> TuneSettings:
@@ -143,7 +144,8 @@ class TuneSettings:
             msg = (f'duration_s must be in [0, 3600] s (0 keeps the scenario), '
                    f'got {self.duration_s}')
             raise TuneSettingsError(msg)
-        for key in ('service_timeout_s', 'stall_timeout_s', 'episode_timeout_s'):
+        for key in ('service_timeout_s', 'stall_timeout_s', 'startup_timeout_s',
+                    'episode_timeout_s'):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0.0):
                 msg = f'{key} must be finite and > 0 s, got {value}'
@@ -252,13 +254,14 @@ class GraphEpisodeRunner:
         self.applied: dict[int, float] = {}
         self.status: dict[str, Any] = {}
         self._last_progress = time.monotonic()
-        node.create_subscription(Odometry, f'{plant}/ground_truth', self._on_truth, reliable)
+        self._truth_sub = node.create_subscription(Odometry, f'{plant}/ground_truth',
+                                                   self._on_truth, reliable)
         self._applied_sub = None
         if settings.objective_weights().effort == 'applied':   # else one stream less to take
             self._applied_sub = node.create_subscription(
                 WrenchStamped, f'{plant}/applied_torque', self._on_applied, reliable)
-        node.create_subscription(WrenchStamped, settings.command_topic, self._on_command,
-                                 reliable)
+        self._command_sub = node.create_subscription(WrenchStamped, settings.command_topic,
+                                                     self._on_command, reliable)
         node.create_subscription(String, f'{plant}/episode_status', self._on_status, latched)
         self.default_eta: dict[str, float] = {}
         self.branch_seed_writable = False
@@ -365,6 +368,15 @@ class GraphEpisodeRunner:
                                5.0 * st.service_timeout_s):
             missing = [c.srv_name for c in clients if not c.service_is_ready()]
             raise self._lost_or_timeout(f'services {missing} not available')
+        # The streams J is computed from: a sample published before these matched is lost.
+        subs = [self._truth_sub, self._command_sub]
+        if self._applied_sub is not None:
+            subs.append(self._applied_sub)
+        if not self.spin_until(lambda: all(x.get_publisher_count() > 0 for x in subs),
+                               st.startup_timeout_s):
+            unmatched = [x.topic_name for x in subs if x.get_publisher_count() == 0]
+            raise self._lost_or_timeout(
+                f'no publisher matched {unmatched} within {st.startup_timeout_s} s')
         settle = time.monotonic() + 0.3
         self.spin_until(lambda: time.monotonic() > settle, 1.0)
         names = ['eta_w', 'eta_c', 'eta_sigma', 'scenario', 'seed']
@@ -417,15 +429,30 @@ class GraphEpisodeRunner:
         self.spin_until(lambda: bool(self.status), min(2.0, st.service_timeout_s))
         if self.status.get('state') == 'running':
             self.log('waiting for the running episode of the plant to end before tuning')
-            if not self._wait_episode_end(int(self.status.get('episode', 0))):
+            # A freshly started graph may not have answered sample 0 yet: node names appear
+            # before their subscriptions match (measured ~3 s here), so until the first command
+            # the allowance is startup_timeout_s instead of stall_timeout_s.
+            if not self._wait_episode_end(int(self.status.get('episode', 0)),
+                                          first_answer_s=st.startup_timeout_s):
                 raise self._lost_or_timeout('the running plant episode did not end')
-            # Joined mid-episode: only the command answering its last sample marks the end.
+            # Joined mid-episode: the command answering its last sample marks the end. The plant
+            # finished, so the graph answered every earlier sample; a worker subscription that
+            # matched the fusion node late can miss this one: then a quiet graph (no sample, no
+            # command for 0.5 s) is the end.
             last = round(float(self.status['t_s']) * 1e9)
             if not self.spin_until(lambda: last in self.command, st.stall_timeout_s):
-                raise self._lost_or_timeout(
-                    f'no command for the last sample (t = {self.status["t_s"]} s) of the '
-                    f'running episode within {st.stall_timeout_s} s')
-            self.log('the running episode ended; tuning starts')
+                self._last_progress = time.monotonic()
+                quiet = 0.5
+                if not self.spin_until(
+                        lambda: time.monotonic() - self._last_progress > quiet,
+                        st.stall_timeout_s + quiet):
+                    raise self._lost_or_timeout(
+                        f'the graph kept publishing {st.stall_timeout_s} s after the running '
+                        f'episode ended (t = {self.status["t_s"]} s)')
+                self.log(f'no command seen for the last sample (t = {self.status["t_s"]} s) '
+                         f'of the running episode; the graph is quiet, tuning starts')
+            else:
+                self.log('the running episode ended; tuning starts')
 
     # -- one episode ----------------------------------------------------------------------------
     def __call__(self, scenario: Any, controller: Any, seed: int | None = None,
@@ -447,17 +474,26 @@ class GraphEpisodeRunner:
         msg = 'unreachable'
         raise GraphEvaluationError(msg)
 
-    def _wait_episode_end(self, episode: int) -> bool:
+    def _wait_episode_end(self, episode: int, first_answer_s: float | None = None) -> bool:
+        """Spin until ``episode`` ends; False past episode_timeout_s, raises on a stall.
+
+        A stall is no new sample or command for stall_timeout_s; with ``first_answer_s`` the
+        allowance is that long until the first command seen in this wait arrives.
+        """
         st = self.settings
         end = time.monotonic() + st.episode_timeout_s
+        commands_before = len(self.command)
 
         def done() -> bool:
             s = self.status
             if s.get('episode') == episode and s.get('state') in ('finished', 'fallen'):
                 return True
-            if time.monotonic() - self._last_progress > st.stall_timeout_s:
+            allowance = st.stall_timeout_s
+            if first_answer_s is not None and len(self.command) == commands_before:
+                allowance = max(allowance, first_answer_s)
+            if time.monotonic() - self._last_progress > allowance:
                 raise self._lost_or_timeout(
-                    f'episode {episode} stalled: no sample for {st.stall_timeout_s} s '
+                    f'episode {episode} stalled: no sample for {allowance} s '
                     f'(last status {s.get("state")!r} at k = {s.get("k")})')
             return time.monotonic() > end
 

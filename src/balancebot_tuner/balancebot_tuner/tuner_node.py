@@ -123,6 +123,10 @@ def parameter_table() -> dict[str, tuple[Any, ParameterDescriptor]]:
         'stall_timeout_s': (s.stall_timeout_s, _d('An episode without a new sample for this '
                                                   'long (wall clock) fails, s.',
                                                   lo=0.1, hi=600.0)),
+        'startup_timeout_s': (s.startup_timeout_s, _d('Joining an episode already running '
+                                                      '(plant autostart): wait this long for '
+                                                      'its first command before it counts as '
+                                                      'stalled, s.', lo=0.1, hi=600.0)),
         'episode_timeout_s': (s.episode_timeout_s, _d('Wall-clock limit of one episode, s.',
                                                       lo=1.0, hi=86400.0)),
     }
@@ -169,6 +173,7 @@ def settings_from_values(values: dict[str, Any]) -> TuneSettings:
         command_topic=str(values['command_topic']),
         service_timeout_s=float(values['service_timeout_s']),
         stall_timeout_s=float(values['stall_timeout_s']),
+        startup_timeout_s=float(values['startup_timeout_s']),
         episode_timeout_s=float(values['episode_timeout_s'])).check()
 
 
@@ -337,11 +342,15 @@ class TunerNode(Node):
         if not runner.default_eta:
             return
         self._cancel.clear()
-        try:
-            runner.apply_eta(runner.default_eta)
+        for attempt in (1, 2, 3):   # a cancelled episode may still be running: ask again
+            try:
+                runner.apply_eta(runner.default_eta)
+            except Exception as exc:
+                self.get_logger().warning(
+                    f'could not restore the branch learning rates (attempt {attempt}): {exc}')
+                continue
             self.get_logger().info(f'branch learning rates restored to {runner.default_eta}')
-        except Exception as exc:
-            self.get_logger().warning(f'could not restore the branch learning rates: {exc}')
+            return
 
 
 def main(args: list[str] | None = None) -> None:

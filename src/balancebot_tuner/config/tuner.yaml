@@ -33,4 +33,5 @@ tuner:
     plots: false
     service_timeout_s: 2.0
     stall_timeout_s: 5.0
+    startup_timeout_s: 30.0   # joining a running episode: first command within this
     episode_timeout_s: 300.0
