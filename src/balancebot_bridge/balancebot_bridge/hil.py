@@ -8,8 +8,12 @@
    ``--mode realtime`` (100 Hz on the wall clock, as the robot; late answers hold the PWM),
 2. starts the node graph of ``balancebot_bringup.graph`` with ``source: serial`` and the pty as
    ``port`` through its multi-process runner (one process per node, as on the robot),
-3. runs one episode (the board holds the robot until the bridge has configured it, then releases
-   it; ``scenario.steps`` periods), stops the graph (the bridge sends PWM 0 on shutdown),
+3. runs one episode: the board holds the robot at its initial state until the graph answers
+   (``RELEASE_AFTER_ANSWERS`` samples), then the controller nodes are reset through ``~/reset``
+   and the robot is released (the learning branches adapted on the held samples, dozens to
+   hundreds depending on start-up: a wound-up tilt branch answered the first moving sample with
+   1.8 N*m where the fresh one gives -0.05 and made real-time runs fall); ``scenario.steps``
+   periods; stops the graph (the bridge sends PWM 0 on shutdown),
 4. prints ONE JSON object: the same fields as ``python -m balancebot_tuner.evaluate --json``
    (metrics from the board's true states, one seed) plus ``link`` (the bridge's /diagnostics:
    frames, CRC errors, dropped/duplicated seq, round-trip and control latency p50/p99) and
@@ -30,6 +34,8 @@ from typing import Any
 from balancebot_bridge.sim_board import LinkFaults, SimBoard
 
 PROG = 'hil'
+RELEASE_AFTER_ANSWERS = 20    # samples the graph answered before the controllers are reset
+RESET_NODES = ('tilt_dflc', 'wheel_dflc', 'classical', 'fusion')   # ~/reset before release
 
 
 class HilError(RuntimeError):
@@ -57,6 +63,38 @@ def _diagnostics_listener(context: Any) -> tuple[Any, dict[str, str]]:
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     return node, latest
+
+
+def _reset_then_release(board: SimBoard, node: Any, executor: Any, names: list[str], *,
+                        end: float, dead: Any) -> None:
+    """Once the graph answers the held robot: ``~/reset`` every node in ``names``, release."""
+    from std_srvs.srv import Trigger
+
+    while (time.monotonic() < end and board.answers < RELEASE_AFTER_ANSWERS
+           and not board.done.is_set() and not dead()):
+        executor.spin_once(timeout_sec=0.02)
+    if board.answers < RELEASE_AFTER_ANSWERS:
+        return   # timeout or a dead node: reported by the caller
+    clients = [node.create_client(Trigger, f'{name}/reset') for name in names]
+    try:
+        for name, client in zip(names, clients, strict=True):
+            while not client.service_is_ready() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+            future = client.call_async(Trigger.Request())
+            while not future.done() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+            if not future.done() or not future.result().success:
+                msg = f'{name}/reset before the release failed or timed out'
+                raise HilError(msg)
+    finally:
+        for client in clients:
+            node.destroy_client(client)
+    # Released once the fresh controllers answered the held robot (the motors then get their
+    # answer to the initial state, as in the core episode's first period).
+    answered = board.answers
+    while board.answers == answered and time.monotonic() < end and not dead():
+        executor.spin_once(timeout_sec=0.005)
+    board.release()
 
 
 def _number(value: str) -> Any:
@@ -101,7 +139,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         msg = f'hil mode must be realtime or lockstep, got {mode!r}'
         raise HilError(msg)
     board = SimBoard(scenario, mode=mode, tx_faults=tx_faults, rx_faults=rx_faults,
-                     rng=np.random.default_rng(fault_seed), lockstep_timeout_s=lockstep_timeout_s)
+                     rng=np.random.default_rng(fault_seed), lockstep_timeout_s=lockstep_timeout_s,
+                     release_after=2**62)   # released below, after the controller reset
     bridge = {'port': board.port, 'reset_wait_s': 0.5,
               'accel_range_g': scenario.sensors.accel_range_g,
               'gyro_range_dps': scenario.sensors.gyro_range_dps,
@@ -138,6 +177,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
             graph.start(wait_ready=lambda names: wait_for_nodes(monitor, executor, names, 60.0,
                                                                 graph.dead))
         end = time.monotonic() + timeout_s
+        resets = [spec.name for spec in specs if spec.name in RESET_NODES]
+        _reset_then_release(board, monitor, executor, resets, end=end, dead=graph.dead)
         while time.monotonic() < end and not board.done.is_set():
             executor.spin_once(timeout_sec=0.05)
             died = graph.dead()

@@ -276,6 +276,16 @@ class SimBoard:
                 self._open_pty()
                 self.configured = False
 
+    @property
+    def answers(self) -> int:
+        """PWM frames so far that answered the newest sensor frame (the graph is up when > 0)."""
+        return self._answers
+
+    def release(self) -> None:
+        """Release the held robot at the next period (instead of after ``release_after``)."""
+        with self._lock:
+            self.release_after = 0
+
     # ------------------------------------------------------------------------------ wire
     def _board_time_s(self) -> float:
         return (self.hold_ticks + self.k) * self.ts

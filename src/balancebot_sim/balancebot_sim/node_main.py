@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable
 from typing import Any
@@ -21,6 +22,11 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
     node = None
     try:
         node = factory()
+        # What exists now (modules, the node, its cores) lives for the whole run: freeze it out
+        # of the cyclic GC, so that generation-2 collections scan only newer objects (without
+        # this, gen-2 pauses of up to 86 ms were measured in the HIL nodes: late commands).
+        gc.collect()
+        gc.freeze()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
