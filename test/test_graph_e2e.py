@@ -63,8 +63,11 @@ def test_graph_killing_the_fusion_process_leaves_no_torque_applied(tmp_path):
         ex.add_node(probe.node)
         runner = MultiProcessRunner(specs, log_dir=tmp_path / 'logs')
         with runner:
+            # Before the kill: the plant applies fusion's torque and the probe hears fusion
+            # (its subscription may match fusion's publisher after the plant's).
             assert _wait(runner, ex, lambda: sum(m.wrench.torque.y != 0.0 for m in applied)
-                         > 20, 120.0), {n: runner.log(n)[-500:] for n in runner.procs}
+                         > 20 and len(commands) > 5, 120.0), {
+                             n: runner.log(n)[-500:] for n in runner.procs}
             n_kill = len(applied)
             runner.signal_node('fusion', signal.SIGKILL)
             # Without torque the robot falls (the episode ends) or keeps running at zero torque.
