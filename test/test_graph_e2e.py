@@ -70,9 +70,10 @@ def test_graph_killing_the_fusion_process_leaves_no_torque_applied(tmp_path):
                              n: runner.log(n)[-500:] for n in runner.procs}
             n_kill = len(applied)
             runner.signal_node('fusion', signal.SIGKILL)
-            # Without torque the robot falls (the episode ends) or keeps running at zero torque.
-            spin_until(ex, lambda: len(applied) > n_kill + 100
-                       or (status and json.loads(status[-1].data)['state'] == 'fallen'), 30.0)
+            # Without torque the upright robot falls (unstable open loop): the episode ends with
+            # a 'fallen' status that carries the command timeouts counted since the kill.
+            assert spin_until(ex, lambda: bool(status) and json.loads(
+                status[-1].data)['state'] == 'fallen', 30.0), (n_kill, len(applied))
             spin_for(ex, 0.3)
             dead = runner.dead()
             # The post-kill window starts from the LAST command fusion ever sent (its stamp is

@@ -207,6 +207,7 @@ def bag_summary(path: Path | str) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``record``: record the graph topics until Ctrl-C (or ``--duration`` s)."""
     import rclpy
+    from balancebot_sim.node_main import is_shutdown_race
     from rclpy.executors import ExternalShutdownException
 
     from balancebot_bringup.graph import GRAPH_TOPICS
@@ -228,6 +229,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             rclpy.spin_once(rec.node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as exc:
+        if not is_shutdown_race(exc):
+            raise
     finally:
         if rec is not None:
             rec.close()

@@ -30,10 +30,26 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as exc:
+        if not is_shutdown_race(exc):
+            raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def is_shutdown_race(exc: BaseException, context: Any = None) -> bool:
+    """True when ``exc`` is rclpy failing because its context was shut down under it.
+
+    SIGINT/SIGTERM shut the context down from rclpy's signal handler; an executor that is just
+    building its next wait set then raises ``RCLError: failed to initialize wait set: the given
+    context is not valid`` instead of ExternalShutdownException (seen once in CI, exit code 1
+    on a clean stop). Anything else, or a context still valid, is a real error.
+    """
+    import rclpy
+
+    return not rclpy.ok(context=context) and 'context is not valid' in str(exc)
 
 
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float, *,

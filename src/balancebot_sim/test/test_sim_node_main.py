@@ -45,3 +45,27 @@ def test_check_runs_every_round_and_may_raise():
     with pytest.raises(RuntimeError, match='cancelled'):
         spin_until(ex, lambda: False, 10.0, check=check)
     assert calls == [0, 1, 2, 3]
+
+
+def test_shutdown_race_is_recognised_only_on_a_shut_down_context():
+    """The RCLError rclpy raises when SIGINT shuts the context down under a spinning executor."""
+    rclpy = pytest.importorskip('rclpy')
+    from balancebot_sim.node_main import is_shutdown_race
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('shutdown_race_probe', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    race = RuntimeError('failed to initialize wait set: the given context is not valid, either '
+                        'rcl_init() was not called or rcl_shutdown() was called.')
+    assert not is_shutdown_race(race, ctx)          # context still valid: a real error
+    rclpy.shutdown(context=ctx)
+    assert not is_shutdown_race(ValueError('bad parameter'), ctx)
+    # What the executor raises on the next round once the context is gone (the CI crash).
+    with pytest.raises(Exception, match='context is not valid') as info:
+        executor.spin_once(timeout_sec=0.0)
+    assert is_shutdown_race(info.value, ctx)
+    node.destroy_node()

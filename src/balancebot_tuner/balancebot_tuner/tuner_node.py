@@ -356,6 +356,7 @@ class TunerNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run balancebot_tuner tuner``."""
     import rclpy
+    from balancebot_sim.node_main import is_shutdown_race
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args)
@@ -367,6 +368,9 @@ def main(args: list[str] | None = None) -> None:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as exc:
+        if not is_shutdown_race(exc):
+            raise
     finally:
         if node is not None:
             node._cancel.set()
