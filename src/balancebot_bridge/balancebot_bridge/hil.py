@@ -16,7 +16,8 @@
    periods; stops the graph (the bridge sends PWM 0 on shutdown),
 4. prints ONE JSON object: the same fields as ``python -m balancebot_tuner.evaluate --json``
    (metrics from the board's true states, one seed) plus ``link`` (the bridge's /diagnostics:
-   frames, CRC errors, dropped/duplicated seq, round-trip and control latency p50/p99) and
+   frames, CRC errors, dropped/duplicated seq, round-trip and control latency p50/p99; the
+   status and frame rate of the last snapshot while the board streamed as ``*_during_episode``) and
    ``board`` (what the simulated board counted and injected).
 
 Options inject link faults (``--flip``, ``--drop``, ``--garbage``) to watch the loop cope.
@@ -169,6 +170,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
                   else MultiProcessRunner(specs, log_dir=log_dir))
     t0 = time.perf_counter()
     died: dict[str, int] = {}
+    during_episode: dict[str, str] = {}   # the bridge's last /diagnostics before the end
     board.start()
     try:
         if runner == 'one':
@@ -181,6 +183,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         _reset_then_release(board, monitor, executor, resets, end=end, dead=graph.dead)
         while time.monotonic() < end and not board.done.is_set():
             executor.spin_once(timeout_sec=0.05)
+            if not board.done.is_set():
+                during_episode = dict(latest)
             died = graph.dead()
             if died:
                 break
@@ -228,8 +232,13 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     out['step_time_p99_us'] = None
     out['episode_wall_s'] = time.perf_counter() - t0
     link = {k: _number(v) for k, v in latest.items() if not k.startswith('_')}
+    # After the end the board stops streaming, so the final snapshot's frame rate is 0 and its
+    # status warns; the status and rate the bridge reported while the episode ran are kept too.
     link['diagnostic_level'] = latest.get('_level')
     link['diagnostic_message'] = latest.get('_message')
+    link['frame_rate_hz_during_episode'] = _number(during_episode.get('frame_rate_hz', 'nan'))
+    link['diagnostic_level_during_episode'] = during_episode.get('_level')
+    link['diagnostic_message_during_episode'] = during_episode.get('_message')
     out['link'] = link
     s = board.stats
     out['board'] = {

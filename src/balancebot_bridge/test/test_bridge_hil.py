@@ -31,6 +31,9 @@ def test_hil_graph_balances_case1_through_the_serial_link() -> None:
     assert link['dropped_seq'] == 0 and link['unmatched_commands'] == 0
     assert board['rx_rejected_frames'] == 0 and board['watchdog_trips'] == 0
     assert link['rtt_ms_p50'] is not None and link['control_latency_ms_p99'] is not None
+    # A /diagnostics snapshot from while the board streamed (lockstep: the graph's pace).
+    assert link['frame_rate_hz_during_episode'] > 0.0
+    assert link['diagnostic_message_during_episode'] != 'not configured'
     # The same JSON object as `python -m balancebot_tuner.evaluate --json`, plus link/board.
     for key in ('controller', 'scenario', 'seeds', 'fell', 'tilt_rmse_deg', 'settling_time_s',
                 'effort_integral_nms', 'step_time_us', 'episode_wall_s'):

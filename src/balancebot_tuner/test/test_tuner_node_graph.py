@@ -187,12 +187,14 @@ def test_tune_while_running_is_refused_and_cancel_ends_the_run_which_then_resume
     assert tuner.last_summary['episodes_run_this_process'] < 13
 
 
-def test_several_seeds_need_a_writable_branch_seed(graph, tmp_path):
+def test_several_seeds_score_the_offline_mean_over_the_seeds(graph, tmp_path):
+    from balancebot_tuner.objective import episode_cost
     from rcl_interfaces.srv import DescribeParameters
 
     _runner, _ctx, executor, probe, tuner = graph
     desc = probe.call(executor, DescribeParameters, 'tilt_dflc/describe_parameters',
                       DescribeParameters.Request(names=['seed'])).descriptors[0]
+    assert not desc.read_only  # the tuner sets the branch seed per episode (applied at ~/reset)
     _set(tuner, population=3, iterations=1, seeds=[SEED, SEED + 1],
          output_dir=str(tmp_path / 'seeds'), fresh=True)
     try:
@@ -201,18 +203,12 @@ def test_several_seeds_need_a_writable_branch_seed(graph, tmp_path):
         assert tuner.wait(5.0)
     finally:
         _set(tuner, seeds=[SEED])
-    if desc.read_only:
-        assert status['state'] == 'failed'
-        assert 'read-only' in status['message'] and f'[{SEED}]' in status['message']
-    else:  # the branches take the episode seed: J is the offline mean over both seeds
-        from balancebot_tuner.objective import episode_cost
-
-        assert status['state'] == 'finished', status['message']
-        hist = json.loads((tmp_path / 'seeds' / 'history.json').read_text())['iterations']
-        scenario = TuneSettings(duration_s=DURATION_S).load_scenario()
-        offline = [np.mean([episode_cost(scenario, 'dflc', s, np.asarray(c))
-                            for s in (SEED, SEED + 1)]) for c in hist[0]['candidates']]
-        np.testing.assert_allclose(hist[0]['costs'], offline, rtol=1e-12, atol=0.0)
+    assert status['state'] == 'finished', status['message']
+    hist = json.loads((tmp_path / 'seeds' / 'history.json').read_text())['iterations']
+    scenario = TuneSettings(duration_s=DURATION_S).load_scenario()
+    offline = [np.mean([episode_cost(scenario, 'dflc', s, np.asarray(c))
+                        for s in (SEED, SEED + 1)]) for c in hist[0]['candidates']]
+    np.testing.assert_allclose(hist[0]['costs'], offline, rtol=1e-12, atol=0.0)
 
 
 def test_a_node_that_disappears_stops_the_run_with_a_clear_status(graph, tmp_path):
