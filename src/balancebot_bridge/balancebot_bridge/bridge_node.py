@@ -485,6 +485,8 @@ class SerialBridgeNode(Node):
             'control_latency_ms_p50': round(_pct(self._ctrl_ms, 50), 3),
             'control_latency_ms_p99': round(_pct(self._ctrl_ms, 99), 3),
             'commands': self._commands,
+            'last_pwm_left': int(self._last_pwm[0]),
+            'last_pwm_right': int(self._last_pwm[1]),
             'unmatched_commands': self._unmatched_commands,
             'stale_command_stops': self._stale_stops,
             'frames_tx': ls.frames_tx,

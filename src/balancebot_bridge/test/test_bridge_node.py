@@ -135,9 +135,12 @@ def test_interface_scaling_and_torque_map(env: Env) -> None:
         0.5, abs=2.0 / 235)
     stats = bridge.link_statistics()
     assert stats['unmatched_commands'] == 0 and stats['commands'] == 1
+    assert (stats['last_pwm_left'], stats['last_pwm_right']) == expected  # /diagnostics readout
     # Host watchdog: no further command -> PWM 0 sent after command_timeout_s (1 s).
     assert env.spin_until(lambda: board.pwm == (0, 0), 5.0)
-    assert bridge.link_statistics()['stale_command_stops'] == 1
+    stopped = bridge.link_statistics()
+    assert stopped['stale_command_stops'] == 1
+    assert (stopped['last_pwm_left'], stopped['last_pwm_right']) == (0, 0)
     assert stats['crc_errors'] == 0 and stats['dropped_seq'] == 0
 
 

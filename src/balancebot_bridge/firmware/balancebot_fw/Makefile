@@ -1,5 +1,5 @@
 # arduino-mk (Debian package arduino-mk) build of the balancebot firmware for the Mega 2560.
-#   make            build (build-mega-atmega2560/balancebot_fw.hex)
+#   make            build (build-mega-atmega2560/balancebot_fw_.hex: arduino-mk appends '_')
 #   make upload     flash through the bootloader on MONITOR_PORT (default /dev/ttyACM0)
 # src/balancebot_bridge/firmware/build.sh wraps this, fails on warnings in our files and prints
 # the flash/RAM use.
