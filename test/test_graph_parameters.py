@@ -62,3 +62,41 @@ def test_every_parameter_has_a_description_and_numbers_a_range(factory, kwargs):
                 if not nan_set_point:
                     problems.append(f'{name} = {value!r}: no range')
         assert problems == [], f'{node.get_name()}: {problems}'
+
+
+@pytest.mark.parametrize(('factory', 'kwargs'), NODES,
+                         ids=[f'{f.split(":")[1]}-{k.get("branch", "")}' for f, k in NODES])
+def test_every_parameter_is_named_in_the_readme(factory, kwargs):
+    """The README's parameter tables name every parameter the node declares (`name`)."""
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text(encoding='utf-8')
+    with ros_context() as (ctx, executor):
+        node = _make(factory, kwargs, ctx)
+        executor.add_node(node)
+        declared = sorted(n for n in node._parameters
+                          if n not in ('use_sim_time', 'start_type_description_service'))
+    missing = [n for n in declared if f'`{n}`' not in readme]
+    assert missing == [], f'{factory}: not in README.md: {missing}'
+
+
+@pytest.mark.parametrize('factory', ['balancebot_tuner.tuner_node:TunerNode',
+                                     'balancebot_bridge.bridge_node:SerialBridgeNode'])
+def test_generated_readme_tables_are_current(factory):
+    """The tuner and bridge tables in README.md are tools/param_table.py's output, row by row."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location('param_table', root / 'tools' / 'param_table.py')
+    param_table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(param_table)
+    readme = (root / 'README.md').read_text(encoding='utf-8')
+    overrides = {'port': '/nonexistent/balancebot-tty'} if 'Bridge' in factory else {}
+    with ros_context() as (ctx, executor):
+        node = param_table.make_node(factory, ctx, overrides)
+        executor.add_node(node)
+        rows = param_table.parameter_rows(node)
+    stale = [f'| `{r[0]}` | ' + ' | '.join(r[1:]) + ' |' for r in rows if r[0] != 'port']
+    stale = [line for line in stale if line not in readme]
+    assert stale == [], f'regenerate with tools/param_table.py {factory}: {stale}'

@@ -1,6 +1,7 @@
 """ROS 2 serial bridge node: the real robot (or the simulated board) behind the plant's interface.
 
-Same topics as the plant node (balancebot_sim.plant_node), so the bringup swaps one for the other:
+The sensor and command topics of the plant node (balancebot_sim.plant_node), so the bringup swaps
+one for the other (no ``plant/*`` topics, no ``~/reset``; ``/clock`` only with ``publish_clock``):
 
 * publishes ``imu/data_raw`` (sensor_msgs/Imu, sensor-data QoS, frame ``imu_link``, no orientation:
   covariance[0] = -1; MPU6050 counts scaled to rad/s and m/s^2 at the configured full scales,

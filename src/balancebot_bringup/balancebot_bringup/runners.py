@@ -2,8 +2,9 @@
 
 * :class:`OneProcessRunner`: every node object in one ``SingleThreadedExecutor`` on a private
   ``Context`` (Python "composition"); extra nodes (probes, a recorder) join the same executor.
-  ``executor='events'`` uses rclpy's experimental ``EventsExecutor`` instead (about 3x faster
-  here: the stock executor rebuilds its wait set of ~50 entities per callback).
+  ``executor='events'`` uses rclpy's experimental ``EventsExecutor`` instead (3-5x the lockstep
+  real-time factor here, ``bench/graph.py``: the stock executor rebuilds its wait set of ~50
+  entities per callback).
 * :class:`MultiProcessRunner`: each node its own process, started from
   ``install/<pkg>/lib/<pkg>/<exe> --ros-args -r __node:=<name> --params-file <file>``, stopped
   with SIGINT (then SIGTERM/SIGKILL if it hangs); :meth:`MultiProcessRunner.dead` reports nodes
