@@ -502,6 +502,12 @@ class SerialBridgeNode(Node):
             'board_rx_errors': self._board_rx_errors,
             'board_resets': self._board_resets,
             'firmware_version': self._firmware_version,
+            # DDS matching seen by this node's own endpoints. Fast DDS can hold a publish call
+            # (and, as rclpy keeps the GIL there, the whole process) for ~0.3 s while a new
+            # subscriber is matched: release the robot only once these are complete.
+            'imu_subscribers': self._imu_pub.get_subscription_count(),
+            'joint_state_subscribers': self._joint_pub.get_subscription_count(),
+            'command_publishers': self._cmd_sub.get_publisher_count(),
         }
 
     def publish_diagnostics(self) -> None:

@@ -9,7 +9,10 @@
 2. starts the node graph of ``balancebot_bringup.graph`` with ``source: serial`` and the pty as
    ``port`` through its multi-process runner (one process per node, as on the robot),
 3. runs one episode: the board holds the robot at its initial state until the graph answers
-   (``RELEASE_AFTER_ANSWERS`` samples), then the controller nodes are reset through ``~/reset``
+   (``RELEASE_AFTER_ANSWERS`` samples) and the bridge's /diagnostics shows its endpoints matched
+   with all the graph's (+ ``MATCH_SETTLE_S``: Fast DDS stalled the bridge's publish calls for
+   ~0.3 s while matching, and real-time runs fell when that came after the release), then the
+   controller nodes are reset through ``~/reset``
    and the robot is released (the learning branches adapted on the held samples, dozens to
    hundreds depending on start-up: a wound-up tilt branch answered the first moving sample with
    1.8 N*m where the fresh one gives -0.05 and made real-time runs fall); ``scenario.steps``
@@ -36,6 +39,13 @@ from balancebot_bridge.sim_board import LinkFaults, SimBoard
 
 PROG = 'hil'
 RELEASE_AFTER_ANSWERS = 20    # samples the graph answered before the controllers are reset
+#: After the bridge reported its endpoints matched with every one the monitor sees, wait this
+#: long before the release (a publish call stalls ~0.3 s while Fast DDS matches a subscriber).
+MATCH_SETTLE_S = 0.5
+#: (bridge /diagnostics key, topic, 'sub' | 'pub': what the monitor counts on the graph)
+MATCH_KEYS = (('imu_subscribers', 'imu/data_raw', 'sub'),
+              ('joint_state_subscribers', 'joint_states', 'sub'),
+              ('command_publishers', 'wheel_torque_cmd', 'pub'))
 RESET_NODES = ('tilt_dflc', 'wheel_dflc', 'classical', 'fusion')   # ~/reset before release
 
 
@@ -66,16 +76,48 @@ def _diagnostics_listener(context: Any) -> tuple[Any, dict[str, str]]:
     return node, latest
 
 
+def _bridge_matched(node: Any, latest: dict[str, str]) -> bool:
+    """The bridge's last /diagnostics shows its endpoints matched with all the graph has."""
+    for key, topic, kind in MATCH_KEYS:
+        on_graph = (node.count_subscribers(topic) if kind == 'sub'
+                    else node.count_publishers(topic))
+        try:
+            matched = int(latest.get(key, '0'))
+        except ValueError:
+            return False
+        if on_graph < 1 or matched < on_graph:
+            return False
+    return True
+
+
 def _reset_then_release(board: SimBoard, node: Any, executor: Any, names: list[str], *,
-                        end: float, dead: Any) -> None:
-    """Once the graph answers the held robot: ``~/reset`` every node in ``names``, release."""
+                        end: float, dead: Any, latest: dict[str, str] | None = None) -> None:
+    """Once the graph answers the held robot: ``~/reset`` every node in ``names``, release.
+
+    With ``latest`` (the bridge's /diagnostics values) the release also waits until the bridge
+    reports its publishers and command subscription matched with every endpoint the monitor
+    sees on the graph, plus ``MATCH_SETTLE_S``.
+    """
     from std_srvs.srv import Trigger
 
-    while (time.monotonic() < end and board.answers < RELEASE_AFTER_ANSWERS
-           and not board.done.is_set() and not dead()):
+    matched_since: float | None = None
+    settled = latest is None
+    while time.monotonic() < end and not board.done.is_set() and not dead():
+        if latest is not None and _bridge_matched(node, latest):
+            matched_since = matched_since if matched_since is not None else time.monotonic()
+        else:
+            matched_since = None
+        settled = latest is None or (matched_since is not None
+                                     and time.monotonic() - matched_since >= MATCH_SETTLE_S)
+        if board.answers >= RELEASE_AFTER_ANSWERS and settled:
+            break
         executor.spin_once(timeout_sec=0.02)
-    if board.answers < RELEASE_AFTER_ANSWERS:
+    if board.answers < RELEASE_AFTER_ANSWERS or dead():
         return   # timeout or a dead node: reported by the caller
+    if not settled:
+        counts = {key: (latest or {}).get(key) for key, _topic, _kind in MATCH_KEYS}
+        msg = f'the bridge never reported its DDS endpoints matched before the timeout: {counts}'
+        raise HilError(msg)
     clients = [node.create_client(Trigger, f'{name}/reset') for name in names]
     try:
         for name, client in zip(names, clients, strict=True):
@@ -180,7 +222,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
                                                                 graph.dead))
         end = time.monotonic() + timeout_s
         resets = [spec.name for spec in specs if spec.name in RESET_NODES]
-        _reset_then_release(board, monitor, executor, resets, end=end, dead=graph.dead)
+        _reset_then_release(board, monitor, executor, resets, end=end, dead=graph.dead,
+                            latest=latest)
         while time.monotonic() < end and not board.done.is_set():
             executor.spin_once(timeout_sec=0.05)
             if not board.done.is_set():

@@ -34,7 +34,39 @@ def test_hil_graph_balances_case1_through_the_serial_link() -> None:
     # A /diagnostics snapshot from while the board streamed (lockstep: the graph's pace).
     assert link['frame_rate_hz_during_episode'] > 0.0
     assert link['diagnostic_message_during_episode'] != 'not configured'
+    # The bridge's own view of the DDS matching (the release waited for it).
+    assert link['imu_subscribers'] >= 1 and link['joint_state_subscribers'] >= 1
+    assert link['command_publishers'] >= 1
     # The same JSON object as `python -m balancebot_tuner.evaluate --json`, plus link/board.
     for key in ('controller', 'scenario', 'seeds', 'fell', 'tilt_rmse_deg', 'settling_time_s',
                 'effort_integral_nms', 'step_time_us', 'episode_wall_s'):
         assert key in result
+
+
+class _Graph:
+    """The two graph queries of the HIL monitor node, with fixed counts."""
+
+    def __init__(self, subscribers: dict[str, int], publishers: dict[str, int]) -> None:
+        self._subs, self._pubs = subscribers, publishers
+
+    def count_subscribers(self, topic: str) -> int:
+        return self._subs.get(topic, 0)
+
+    def count_publishers(self, topic: str) -> int:
+        return self._pubs.get(topic, 0)
+
+
+@pytest.mark.parametrize(('diagnostics', 'released'), [
+    ({'imu_subscribers': '1', 'joint_state_subscribers': '2', 'command_publishers': '1'}, True),
+    ({'imu_subscribers': '1', 'joint_state_subscribers': '1', 'command_publishers': '1'}, False),
+    ({'imu_subscribers': '1', 'joint_state_subscribers': '2'}, False),
+    ({}, False),
+    ({'imu_subscribers': 'x', 'joint_state_subscribers': '2', 'command_publishers': '1'}, False),
+])
+def test_release_waits_for_the_bridge_to_match_every_endpoint_on_the_graph(diagnostics, released):
+    from balancebot_bridge.hil import _bridge_matched
+
+    graph = _Graph({'imu/data_raw': 1, 'joint_states': 2}, {'wheel_torque_cmd': 1})
+    assert _bridge_matched(graph, diagnostics) is released
+    # Nothing on the graph yet (the monitor has not discovered the nodes): never matched.
+    assert not _bridge_matched(_Graph({}, {}), diagnostics)
