@@ -1,4 +1,4 @@
-"""Packaging checks across the five packages: cores import without rclpy, package.xml matches.
+"""Packaging checks across the six packages: cores import without rclpy, package.xml matches.
 
 * Every module that is not a ROS node (``*_node.py``) imports with ``sys.modules['rclpy'] = None``
   (the style guide's first lesson), so the numerical cores, CLIs and runners never pull rclpy in
@@ -20,8 +20,8 @@ from xml.etree import ElementTree
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / 'src'
-PACKAGES = ('balancebot_sim', 'balancebot_control', 'balancebot_bridge', 'balancebot_tuner',
-            'balancebot_bringup')
+PACKAGES = ('balancebot_node_helpers', 'balancebot_sim', 'balancebot_control', 'balancebot_bridge',
+            'balancebot_tuner', 'balancebot_bringup')
 #: Python import name -> rosdep key.
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
           'serial': 'python3-serial', 'matplotlib': 'python3-matplotlib',

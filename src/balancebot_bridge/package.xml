@@ -15,6 +15,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>balancebot_node_helpers</exec_depend>
   <exec_depend>balancebot_sim</exec_depend>
   <!-- sim_board.py (Trajectory) and hil.py (metrics) import balancebot_tuner. -->
   <exec_depend>balancebot_tuner</exec_depend>

@@ -19,6 +19,7 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>balancebot_node_helpers</exec_depend>
   <exec_depend>balancebot_sim</exec_depend>
   <exec_depend>balancebot_control</exec_depend>
   <exec_depend>balancebot_bridge</exec_depend>

@@ -29,7 +29,7 @@ from collections import OrderedDict, deque
 from typing import Any
 
 import numpy as np
-from balancebot_sim.node_main import run_node
+from balancebot_node_helpers.node_main import run_node
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (

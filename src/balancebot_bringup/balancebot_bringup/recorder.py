@@ -207,7 +207,7 @@ def bag_summary(path: Path | str) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``record``: record the graph topics until Ctrl-C (or ``--duration`` s)."""
     import rclpy
-    from balancebot_sim.node_main import is_shutdown_race
+    from balancebot_node_helpers.node_main import is_shutdown_race
     from rclpy.executors import ExternalShutdownException
 
     from balancebot_bringup.graph import GRAPH_TOPICS

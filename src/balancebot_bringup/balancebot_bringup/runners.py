@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from balancebot_sim.node_main import spin_until
+from balancebot_node_helpers.node_main import spin_until
 
 from balancebot_bringup.graph import (
     CONTROLLERS,

@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from balancebot_sim import node_main
+from balancebot_node_helpers import node_main
 
 #: True when the tests run in CI (``.ci/run`` exports CI=true): missing tools fail, not skip.
 IN_CI = os.environ.get('CI', '').lower() in ('1', 'true', 'yes')

@@ -31,7 +31,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from balancebot_sim.node_main import spin_until
+from balancebot_node_helpers.node_main import spin_until
 
 from balancebot_bringup.graph import (
     GraphConfig,

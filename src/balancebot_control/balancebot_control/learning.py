@@ -45,7 +45,9 @@ ETA_BOUNDS: dict[str, tuple[float, float]] = {
 }
 LEARNERS = ('dflc', 'dflc-literal', 't1fnn', 'fcmac')
 BRANCHES = ('tilt', 'wheel')
-DATA_DIR = Path(__file__).resolve().parents[1] / 'data'
+#: Shipped learning-rate files, installed as package data beside this module (plain and
+#: symlink installs alike; setup.py package_data).
+DATA_DIR = Path(__file__).resolve().parent / 'data'
 DEFAULT_ETA_FILE = DATA_DIR / 'default_eta.yaml'
 TUNED_ETA_FILE = DATA_DIR / 'tuned_eta.yaml'
 ALPHA = 0.7

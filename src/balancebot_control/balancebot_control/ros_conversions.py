@@ -12,7 +12,7 @@ import math
 from typing import Any
 
 import numpy as np
-from balancebot_sim.node_main import run_node  # re-exported for the control nodes
+from balancebot_node_helpers.node_main import run_node  # re-exported for the control nodes
 from numpy.typing import NDArray
 
 __all__ = ['run_node']

@@ -31,6 +31,7 @@ from collections import OrderedDict
 from typing import Any
 
 import numpy as np
+from balancebot_node_helpers.node_main import run_node
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (
@@ -47,7 +48,6 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from balancebot_sim.node_main import run_node
 from balancebot_sim.scenario import Scenario, load_scenario
 from balancebot_sim.simulator import SensorSample, Simulator
 

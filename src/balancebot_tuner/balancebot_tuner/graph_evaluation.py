@@ -45,7 +45,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from balancebot_sim.node_main import spin_until
+from balancebot_node_helpers.node_main import spin_until
 
 from balancebot_tuner.checkpoint import (
     CheckpointError,

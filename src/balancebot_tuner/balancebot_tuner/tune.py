@@ -222,7 +222,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, type=Path, help='output / checkpoint directory')
     p.add_argument('--params-copy', type=Path, default=None, metavar='PATH',
                    help='also write the params file here (e.g. the shipped '
-                        'src/balancebot_control/data/tuned_eta.yaml)')
+                        'src/balancebot_control/balancebot_control/data/tuned_eta.yaml)')
     p.add_argument('--fresh', action='store_true', help='discard an existing checkpoint in --out')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')

@@ -356,7 +356,7 @@ class TunerNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run balancebot_tuner tuner``."""
     import rclpy
-    from balancebot_sim.node_main import is_shutdown_race
+    from balancebot_node_helpers.node_main import is_shutdown_race
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args)

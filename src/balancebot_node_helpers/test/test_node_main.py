@@ -1,9 +1,9 @@
-"""The shared spin loop of balancebot_sim.node_main (a fake executor: no ROS needed)."""
+"""The shared spin loop of balancebot_node_helpers.node_main (a fake executor: no ROS needed)."""
 
 from __future__ import annotations
 
 import pytest
-from balancebot_sim.node_main import spin_until
+from balancebot_node_helpers.node_main import spin_until
 
 
 class _Executor:
@@ -50,7 +50,7 @@ def test_check_runs_every_round_and_may_raise():
 def test_shutdown_race_is_recognised_only_on_a_shut_down_context():
     """The RCLError rclpy raises when SIGINT shuts the context down under a spinning executor."""
     rclpy = pytest.importorskip('rclpy')
-    from balancebot_sim.node_main import is_shutdown_race
+    from balancebot_node_helpers.node_main import is_shutdown_race
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 

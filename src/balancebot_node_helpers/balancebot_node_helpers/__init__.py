@@ -1,0 +1,1 @@
+"""Shared helpers of every balancebot ROS node process: the Jazzy main() idiom and spin loops."""
