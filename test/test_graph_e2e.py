@@ -8,9 +8,7 @@ import signal
 
 import numpy as np
 import pytest
-
-pytest.importorskip('rclpy')
-
+import rclpy  # noqa: F401  (a hard requirement: a missing rclpy fails, never skips)
 from balancebot_bringup.graph import GraphConfig, build_graph
 from balancebot_bringup.runners import MultiProcessRunner, RunnerError, run_graph
 

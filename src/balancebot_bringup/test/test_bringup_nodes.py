@@ -6,24 +6,21 @@ import json
 import math
 
 import pytest
-
-rclpy = pytest.importorskip('rclpy')
-
-from balancebot_bringup.testing import Probe, ros_context, spin_for, spin_until, stamp_ns  # noqa: E402
-from balancebot_control.ros_conversions import (  # noqa: E402
+from balancebot_bringup.testing import Probe, ros_context, spin_for, spin_until, stamp_ns
+from balancebot_control.ros_conversions import (
     command_qos,
     latched_qos,
     make_wrench,
     pitch_to_quaternion,
     set_stamp,
 )
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import Imu, JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 pytestmark = pytest.mark.ros
 

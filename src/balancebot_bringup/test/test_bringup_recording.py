@@ -6,9 +6,7 @@ import json
 
 import numpy as np
 import pytest
-
-pytest.importorskip('rclpy')
-
+import rclpy  # noqa: F401  (a hard requirement: a missing rclpy fails, never skips)
 from balancebot_bringup.graph import GraphConfig
 from balancebot_bringup.recorder import (
     RecorderError,

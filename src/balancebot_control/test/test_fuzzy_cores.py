@@ -6,13 +6,12 @@ import math
 
 import numpy as np
 import pytest
+import skfuzzy
 from balancebot_control.fcmac import FCMAC, FCMACError
 from balancebot_control.fusion import FusionError, TorqueFusion
 from balancebot_control.normalization import TILT_RANGES, NormalizationError, Normalizer
 from balancebot_control.sdfs import SDFS, SDFSError, asymmetric_gaussian, default_spread
 from balancebot_control.t1fnn import T1FNN
-
-skfuzzy = pytest.importorskip('skfuzzy')
 
 
 @pytest.mark.parametrize('seed', range(5))

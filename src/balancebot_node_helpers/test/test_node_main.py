@@ -49,7 +49,7 @@ def test_check_runs_every_round_and_may_raise():
 
 def test_shutdown_race_is_recognised_only_on_a_shut_down_context():
     """The RCLError rclpy raises when SIGINT shuts the context down under a spinning executor."""
-    rclpy = pytest.importorskip('rclpy')
+    import rclpy
     from balancebot_node_helpers.node_main import is_shutdown_race
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor

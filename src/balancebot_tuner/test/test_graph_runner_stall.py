@@ -11,9 +11,7 @@ from __future__ import annotations
 import time
 
 import pytest
-
-pytest.importorskip('rclpy')
-
+import rclpy
 from balancebot_tuner.graph_evaluation import (
     GraphEpisodeRunner,
     GraphEvaluationError,
@@ -25,7 +23,6 @@ STALL_S = 0.3
 
 @pytest.fixture
 def runner():
-    import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 

@@ -14,9 +14,7 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
-
-pytest.importorskip('rclpy')
-
+import rclpy
 from balancebot_bringup.graph import GraphConfig, build_graph
 from balancebot_bringup.runners import MultiProcessRunner, wait_for_nodes
 from balancebot_bringup.testing import Probe, spin_until
@@ -32,7 +30,6 @@ SEED = 0
 @contextmanager
 def running_graph(log_dir, scenario='case1', autostart=False, **tuner_parameters):
     """Multi-process graph (plant autostart off by default) + in-process tuner node and probe."""
-    import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter

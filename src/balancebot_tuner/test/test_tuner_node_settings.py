@@ -129,7 +129,7 @@ def test_offline_backend_matches_the_objective(tmp_path, seed):
 
 # ------------------------------------------------------------------------------- node
 def _node_test(fn):
-    rclpy = pytest.importorskip('rclpy')
+    import rclpy
     from balancebot_bringup.testing import ros_context
     from balancebot_tuner.tuner_node import TunerNode
 
