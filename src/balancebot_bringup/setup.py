@@ -35,6 +35,7 @@ setup(
         'console_scripts': [
             'run_graph = balancebot_bringup.runners:main',
             'record = balancebot_bringup.recorder:main',
+            'play = balancebot_bringup.play:main',
             'report = balancebot_bringup.report:main',
             'demo = balancebot_bringup.demo:main',
             'tune_service = balancebot_bringup.tune_service:main',
