@@ -13,6 +13,12 @@ Controllers: ``lqr``/``pid`` -> ``classical`` node; ``dflc``, ``dflc-literal``, 
 ``fcmac``, ``mjaya-dflc`` -> ``tilt_dflc`` + ``wheel_dflc`` + ``fusion`` (``mjaya-dflc`` = learner
 dflc with the tuned learning rates file, or the default rates with a note when it is absent).
 ``extra_nodes`` appends nodes (e.g. a tuner node) to the same graph. No rclpy in here.
+
+Source ``none`` is the controllers-only graph for bag replay: no plant, no bridge; imu_filter,
+the controller nodes and fusion run with ``use_sim_time: true`` (a parameter override of the
+parameter rclpy declares on every node, never declared by us), so the ``max_age_s`` check of
+imu_filter measures a replayed sample's age against the replayed ``/clock`` (``play --clock`` or
+``ros2 bag play --clock``): recorded stamps are fresh again (docs/ros-interface.md, "Bags").
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from typing import Any
 
 import yaml
 
-SOURCES = ('sim', 'serial')
+SOURCES = ('sim', 'serial', 'none')
 MODES = ('lockstep', 'realtime')
 FUZZY = ('dflc', 'dflc-literal', 'mjaya-dflc', 't1fnn', 'fcmac')
 CLASSICAL = ('lqr', 'pid')
@@ -195,8 +201,10 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
         merged.update(config.overrides.get(node, {}))
         return merged
 
-    common = {'scenario': config.scenario, 'seed': config.seed}
+    common: dict[str, Any] = {'scenario': config.scenario, 'seed': config.seed}
     grid = scenario_sample_time(config.scenario) if config.source == 'sim' else 0.0
+    # Replay (source none): the nodes' clock is the replayed /clock (see module docstring).
+    clock: dict[str, Any] = {'use_sim_time': True} if config.source == 'none' else {}
     specs: list[NodeSpec] = []
     if config.source == 'sim':
         specs.append(NodeSpec(
@@ -204,7 +212,7 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
             p('plant', mode=config.mode, duration_s=config.duration_s or None,
               initial_tilt_deg=config.initial_tilt_deg,
               command_timeout_s=mode_settings.get('plant_command_timeout_s'), **common)))
-    else:
+    elif config.source == 'serial':
         bridge = load_package_parameters('balancebot_bridge').get('serial_bridge', {})
         bridge = {**bridge, 'port': config.port, **config.overrides.get('serial_bridge', {})}
         specs.append(NodeSpec('serial_bridge', 'balancebot_bridge', 'serial_bridge',
@@ -213,24 +221,25 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
                           'balancebot_control.imu_filter_node:ImuFilterNode',
                           p('imu_filter', sample_grid_s=grid,
                             max_age_s=None if config.source == 'sim'
-                            else mode_settings.get('imu_max_age_s'))))
+                            else mode_settings.get('imu_max_age_s'), **clock)))
     effective, options, _note = resolve_controller(config.controller)
     if effective in CLASSICAL:
         specs.append(NodeSpec('classical', 'balancebot_control', 'classical',
                               'balancebot_control.classical_node:ClassicalNode',
                               p('classical', controller=effective, sample_grid_s=grid,
-                                **common)))
+                                **common, **clock)))
     else:
         for branch in ('tilt', 'wheel'):
             name = f'{branch}_dflc'
             specs.append(NodeSpec(name, 'balancebot_control', name,
                                   'balancebot_control.branch_node:BranchNode',
-                                  p(name, branch=branch, **options, **common),
+                                  p(name, branch=branch, **options, **common, **clock),
                                   factory_kwargs={'branch': branch}))
         specs.append(NodeSpec('fusion', 'balancebot_control', 'fusion',
                               'balancebot_control.fusion_node:FusionNode',
                               p('fusion', scenario=config.scenario,
-                                stale_timeout_s=mode_settings.get('fusion_stale_timeout_s'))))
+                                stale_timeout_s=mode_settings.get('fusion_stale_timeout_s'),
+                                **clock)))
     specs.extend(extra_nodes)
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
@@ -245,7 +254,10 @@ def graph_note(config: GraphConfig) -> str:
 
 
 def recorded_topics(config: GraphConfig) -> list[str]:
-    """Topics the recorder subscribes for ``config`` (bringup.yaml ``recorder.topics``)."""
+    """Topics the recorder subscribes for ``config`` (bringup.yaml ``recorder.topics``).
+
+    Without the simulated plant (serial, none) the ``plant/*`` topics and ``/clock`` are dropped.
+    """
     settings = load_bringup_settings().get('recorder') or {}
     topics = list(settings.get('topics') or GRAPH_TOPICS)
     if config.source != 'sim':
@@ -266,7 +278,8 @@ def launch_node_kwargs(spec: NodeSpec) -> dict[str, Any]:
 
 
 LAUNCH_ARGUMENTS = {
-    'source': 'sim | serial (serial replaces the plant by balancebot_bridge serial_bridge)',
+    'source': 'sim | serial | none (serial replaces the plant by balancebot_bridge '
+              'serial_bridge; none: controllers only, use_sim_time, for bag replay)',
     'mode': 'lockstep | realtime',
     'controller': ' | '.join(CONTROLLERS),
     'scenario': 'scenario name or YAML path',
@@ -275,6 +288,8 @@ LAUNCH_ARGUMENTS = {
     'record': 'rosbag2 output directory; empty: no recording (uses ros2 bag record)',
     'tuner': 'true: add the balancebot_tuner tuner node (/tuner/tune, /tuner/cancel, '
              '/tuner/status); needs a fuzzy controller',
+    'play': 'rosbag2 directory to replay (source none): ros2 bag play --clock of its '
+            '/imu/data_raw and /joint_states',
 }
 
 

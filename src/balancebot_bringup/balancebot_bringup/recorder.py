@@ -1,4 +1,4 @@
-"""rosbag2 recorder of the graph topics with ``rosbags`` (no rosbag2 install needed).
+"""rosbag2 recorder with ``rosbags`` (no rosbag2 install needed): the ``record`` CLI and API.
 
 Subscriptions are ``raw=True``: the CDR bytes go straight into the bag (no deserialization), with
 each connection's message definition and type hash taken from the rosbags Jazzy typestore, so
@@ -37,7 +37,6 @@ TOPIC_TYPES: dict[str, str] = {
 SENSOR_TOPICS = ('imu/data_raw', 'imu/data', 'joint_states')
 LATCHED_TOPICS = ('plant/episode_status',)
 HISTORY_TOPICS = ('plant/ground_truth', 'plant/applied_torque')  # transient local, depth 1000
-UNSTAMPED = ('std_msgs/msg/String', 'diagnostic_msgs/msg/DiagnosticArray')
 
 
 class RecorderError(RuntimeError):
@@ -58,7 +57,8 @@ def storage_plugin(preferred: str = 'mcap') -> Any:
     return StoragePlugin.SQLITE3
 
 
-def _ros_type(msgtype: str) -> Any:
+def ros_message_type(msgtype: str) -> Any:
+    """``pkg/msg/Name`` -> the rclpy message class (ImportError/AttributeError when absent)."""
     pkg, kind, name = msgtype.split('/')
     module = __import__(f'{pkg}.{kind}', fromlist=[name])
     return getattr(module, name)
@@ -104,11 +104,20 @@ def cdr_stamp_ns(data: bytes) -> int | None:
 
 
 class BagRecorder:
-    """Record ``topics`` into a rosbag2 at ``path`` from a node on ``context``."""
+    """Record ``topics`` (or every topic, ``all_topics``) into a rosbag2 at ``path``.
 
-    def __init__(self, path: Path | str, topics: Sequence[str], *, context: Any = None,
+    Topic names are resolved by the recorder node (``--ros-args -r __ns:=/bot`` records
+    ``/bot/imu/data_raw``). A topic's type comes from :data:`TOPIC_TYPES` (the graph's topics, so
+    they are subscribed before their publishers exist) or from the ROS graph once a publisher is
+    discovered (:meth:`poll`, called periodically by the ``record`` CLI): any type the rosbags
+    Jazzy typestore knows and rclpy can import. Topics of other types are skipped with a reason
+    in :attr:`skipped`.
+    """
+
+    def __init__(self, path: Path | str, topics: Sequence[str] = (), *, context: Any = None,
                  storage: str = 'mcap', timestamps: str = 'header',
-                 node_name: str = 'bag_recorder') -> None:
+                 node_name: str = 'bag_recorder', all_topics: bool = False,
+                 cli_args: Sequence[str] | None = None) -> None:
         from rclpy.node import Node
         from rosbags.rosbag2 import Writer
         from rosbags.typesys import Stores, get_typestore
@@ -120,32 +129,83 @@ class BagRecorder:
         if timestamps not in ('header', 'receive'):
             msg = f'recorder timestamps must be header or receive, got {timestamps!r}'
             raise RecorderError(msg)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if not topics and not all_topics:
+            msg = 'recorder: no topics to record (name some or use -a)'
+            raise RecorderError(msg)
         self.timestamps = timestamps
+        self.all_topics = all_topics
         self.plugin = storage_plugin(storage)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.writer = Writer(self.path, version=9, storage_plugin=self.plugin)
-        self.writer.open()
-        self.node = Node(node_name, context=context)
+        self.node = Node(node_name, context=context,
+                         cli_args=None if cli_args is None else list(cli_args))
         self.counts: dict[str, int] = {}
+        self.skipped: dict[str, str] = {}
         self._last_ns = 0
         self._connections: dict[str, Any] = {}
+        self._pending: dict[str, str] = {}       # resolved name -> requested name (type unknown)
         self._closed = False
+        known: list[tuple[str, str, str]] = []
         for topic in topics:
-            msgtype = TOPIC_TYPES.get(topic)
+            name = self.node.resolve_topic_name(topic)
+            msgtype = TOPIC_TYPES.get(topic) or TOPIC_TYPES.get(name)
             if msgtype is None:
-                msg = f'recorder: no message type known for topic {topic!r}'
-                raise RecorderError(msg)
-            name = absolute(topic)
-            conn = self.writer.add_connection(name, msgtype, typestore=self.typestore,
-                                              offered_qos_profiles=[_bag_qos(topic)])
-            self._connections[name] = conn
-            self.counts[name] = 0
-            stamped = msgtype not in UNSTAMPED
-            self.node.create_subscription(
-                _ros_type(msgtype), topic,
-                lambda data, n=name, s=stamped: self._on_message(n, s, data),
-                _sub_qos(topic), raw=True)
+                self._pending[name] = topic
+            else:
+                known.append((topic, name, msgtype))
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.writer = Writer(self.path, version=9, storage_plugin=self.plugin)
+        self.writer.open()
+        try:
+            for topic, name, msgtype in known:
+                self._subscribe(name, msgtype, _sub_qos(topic), _bag_qos(topic))
+        except Exception:
+            self.close()
+            self.node.destroy_node()
+            raise
+
+    def _subscribe(self, name: str, msgtype: str, sub_qos: Any, bag_qos: Any) -> bool:
+        if msgtype not in self.typestore.types:
+            self.skipped[name] = f'type {msgtype} unknown to the rosbags Jazzy typestore'
+            return False
+        try:
+            ros_type = ros_message_type(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            self.skipped[name] = f'type {msgtype} not importable in Python here'
+            return False
+        conn = self.writer.add_connection(name, msgtype, typestore=self.typestore,
+                                          offered_qos_profiles=[bag_qos])
+        self._connections[name] = conn
+        self.counts[name] = 0
+        stamped = is_stamped(self.typestore, msgtype)
+        self.node.create_subscription(
+            ros_type, name, lambda data, n=name, s=stamped: self._on_message(n, s, data),
+            sub_qos, raw=True)
+        return True
+
+    def poll(self) -> list[str]:
+        """Subscribe newly discovered topics (``all_topics``, or named ones of unknown type)."""
+        added = []
+        for name, types in self.node.get_topic_names_and_types():
+            if name in self._connections or name in self.skipped:
+                continue
+            if not (self.all_topics or name in self._pending):
+                continue
+            if len(types) != 1:
+                self.skipped[name] = f'several types {types}'
+                continue
+            infos = self.node.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            sub_qos, bag_qos = _discovered_qos(infos)
+            if self._subscribe(name, types[0], sub_qos, bag_qos):
+                self._pending.pop(name, None)
+                added.append(name)
+        return added
+
+    @property
+    def pending(self) -> list[str]:
+        """Named topics still waiting for a publisher (their type is not known yet)."""
+        return sorted(self._pending)
 
     def _on_message(self, name: str, stamped: bool, data: bytes) -> None:
         if self._closed:
@@ -164,6 +224,42 @@ class BagRecorder:
         if not self._closed:
             self._closed = True
             self.writer.close()
+
+
+def is_stamped(typestore: Any, msgtype: str) -> bool:
+    """True when the CDR bytes 4..12 of ``msgtype`` are a time: a leading Header or Clock."""
+    try:
+        first = typestore.fielddefs[msgtype][1][0]
+    except (KeyError, IndexError):
+        return False
+    return first[1][1] in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time')
+
+
+def _discovered_qos(infos: Sequence[Any]) -> tuple[Any, Any]:
+    """Subscription and bag QoS compatible with every discovered publisher of a topic."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+    latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    sub = QoSProfile(depth=1000,
+                     reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                                  else ReliabilityPolicy.RELIABLE),
+                     durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                 else DurabilityPolicy.VOLATILE))
+    zero = QosTime(0, 0)
+    bag = Qos(QosHistory.KEEP_LAST, 10,
+              QosReliability.BEST_EFFORT if best_effort else QosReliability.RELIABLE,
+              QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+              zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+    return sub, bag
 
 
 def read_bag(path: Path | str, topics: Sequence[str] | None = None,
@@ -204,28 +300,59 @@ def bag_summary(path: Path | str) -> dict[str, Any]:
         }
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """CLI of ``record`` (the options of ``ros2 bag record`` it supports)."""
+    ap = argparse.ArgumentParser(
+        prog='record', description='Record topics to a rosbag2 (pip-only ros2 bag record). '
+        'Without topics and -a: the graph topics. --ros-args (remaps, __ns) apply to the '
+        'recorder node: relative topic names resolve in its namespace.')
+    ap.add_argument('topics', nargs='*', help='topics to record')
+    ap.add_argument('--topics', dest='more_topics', nargs='+', default=[],
+                    help='more topics (as ros2 bag record --topics)')
+    ap.add_argument('-a', '--all', action='store_true',
+                    help='record every topic (discovered while recording)')
+    ap.add_argument('-o', '--output', default=None,
+                    help='bag directory (must not exist; default rosbag2_<date>-<time>)')
+    ap.add_argument('-s', '--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    ap.add_argument('--timestamps', choices=('header', 'receive'), default='header',
+                    help='bag time: header stamps (default) or receive time')
+    ap.add_argument('--duration', type=float, default=None, help='stop after this many s')
+    return ap
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``record``: record the graph topics until Ctrl-C (or ``--duration`` s)."""
+    """``record``: record topics until Ctrl-C (or ``--duration`` s); exit 2 on bad arguments."""
     import rclpy
     from balancebot_node_helpers.node_main import is_shutdown_race
     from rclpy.executors import ExternalShutdownException
+    from rclpy.utilities import remove_ros_args
 
     from balancebot_bringup.graph import GRAPH_TOPICS
 
-    ap = argparse.ArgumentParser(description='Record the balancebot graph topics to rosbag2.')
-    ap.add_argument('bag', help='output bag directory (must not exist)')
-    ap.add_argument('--topics', nargs='*', default=list(GRAPH_TOPICS))
-    ap.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
-    ap.add_argument('--timestamps', choices=('header', 'receive'), default='header')
-    ap.add_argument('--duration', type=float, default=None, help='stop after this many s')
-    args = ap.parse_args(argv)
-    rclpy.init()
+    full = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(remove_ros_args(['record', *full])[1:])
+    topics = [*args.topics, *args.more_topics]
+    if not topics and not args.all:
+        topics = list(GRAPH_TOPICS)
+    output = args.output or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+    if args.duration is not None and not args.duration > 0.0:
+        print(f'record: --duration must be > 0, got {args.duration}', file=sys.stderr)
+        return 2
+    rclpy.init(args=['record', *full])
     rec = None
     try:
-        rec = BagRecorder(args.bag, args.topics, storage=args.storage,
-                          timestamps=args.timestamps)
+        try:
+            rec = BagRecorder(output, topics, storage=args.storage, timestamps=args.timestamps,
+                              all_topics=args.all)
+        except RecorderError as exc:
+            print(f'record: {exc}', file=sys.stderr)
+            return 2
         end = None if args.duration is None else time.monotonic() + args.duration
+        next_poll = 0.0
         while end is None or time.monotonic() < end:
+            if time.monotonic() >= next_poll:
+                rec.poll()
+                next_poll = time.monotonic() + 0.5
             rclpy.spin_once(rec.node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -238,7 +365,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             rec.node.destroy_node()
         rclpy.try_shutdown()
     if rec is not None:
-        print(f'wrote {args.bag}: {rec.counts}')
+        print(f'wrote {output}: {rec.counts}')
+        if rec.pending:
+            print(f'record: never saw a publisher of {rec.pending} (type unknown, not recorded)',
+                  file=sys.stderr)
+        for name, why in sorted(rec.skipped.items()):
+            print(f'record: skipped {name}: {why}', file=sys.stderr)
     return 0
 
 

@@ -4,7 +4,9 @@ Builds the graph from the one description (balancebot_bringup.graph.build_graph)
 parameters as the pip-only runners; ``record:=<dir>`` adds ``ros2 bag record`` (mcap) of the
 graph topics; ``tuner:=true`` adds the ``balancebot_tuner tuner`` node (tune_service.tuner_spec,
 scenario and seed of the graph, plant without autostart) for
-``ros2 service call /tuner/tune std_srvs/srv/Trigger``.
+``ros2 service call /tuner/tune std_srvs/srv/Trigger``; ``source:=none play:=<bag>`` replays the
+bag's ``/imu/data_raw`` and ``/joint_states`` into the controllers-only graph with
+``ros2 bag play --clock`` (the nodes run on ``use_sim_time``; docs/ros-interface.md, "Bags").
 """
 
 from balancebot_bringup.graph import (
@@ -21,7 +23,9 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 DEFAULTS = {'source': '', 'mode': '', 'controller': '', 'scenario': '', 'seed': '', 'port': '',
-            'record': '', 'tuner': 'false'}
+            'record': '', 'tuner': 'false', 'play': ''}
+#: What a replay plays into the controllers-only graph (source none).
+REPLAY_TOPICS = ['/imu/data_raw', '/joint_states']
 
 
 def _nodes(context, *args, **kwargs):
@@ -39,6 +43,14 @@ def _nodes(context, *args, **kwargs):
         topics = [t if t.startswith('/') else '/' + t for t in recorded_topics(config)]
         actions.append(ExecuteProcess(
             cmd=['ros2', 'bag', 'record', '-s', 'mcap', '-o', values['record'], *topics],
+            output='screen'))
+    if values.get('play'):
+        if config.source != 'none':
+            msg = ('play:= replays into the controllers-only graph: set source:=none, got '
+                   f'{config.source!r}')
+            raise ValueError(msg)
+        actions.append(ExecuteProcess(
+            cmd=['ros2', 'bag', 'play', values['play'], '--clock', '--topics', *REPLAY_TOPICS],
             output='screen'))
     return actions
 

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-import rclpy  # noqa: F401  (a hard requirement: a missing rclpy fails, never skips)
+import rclpy  # a hard requirement: a missing rclpy fails, never skips
 from balancebot_bringup.graph import GraphConfig
 from balancebot_bringup.recorder import (
     RecorderError,
@@ -171,3 +171,132 @@ def test_second_episode_after_resets_reproduces_the_core_runner():
     np.testing.assert_array_equal(state[:len(core)], core.state)
     np.testing.assert_array_equal([u[k * 10_000_000] for k in range(len(core))],
                                   core.torque_cmd_nm)
+
+
+class _Talker:
+    """Publishers in namespace /bot on a private context, spun in a thread (for the CLIs)."""
+
+    def __init__(self):
+        import threading
+
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import Imu
+        from std_msgs.msg import Int32
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node('talker', namespace='/bot', context=self.ctx)
+        self.imu = self.node.create_publisher(Imu, 'imu/data_raw', qos_profile_sensor_data)
+        self.counter = self.node.create_publisher(Int32, 'counter', 10)
+        self.k = 0
+        self.node.create_timer(0.02, self._tick)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _tick(self):
+        from sensor_msgs.msg import Imu
+        from std_msgs.msg import Int32
+
+        self.k += 1
+        msg = Imu()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = self.k, 0
+        self.imu.publish(msg)
+        self.counter.publish(Int32(data=self.k))
+
+    def _spin(self):
+        while not self.stop.is_set():
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join()
+        self.ex.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def test_record_cli_output_option_namespace_and_discovered_types(tmp_path, capsys):
+    from balancebot_bringup.recorder import main
+
+    talker = _Talker()
+    try:
+        named = tmp_path / 'named'
+        # ros2 bag record style: topics positional, -o, --ros-args applied to the recorder node
+        # (relative names resolve in /bot); std_msgs/Int32 is in no table: typed by discovery.
+        assert main(['imu/data_raw', 'counter', '-o', str(named), '--duration', '2.5',
+                     '--ros-args', '-r', '__ns:=/bot']) == 0
+        everything = tmp_path / 'all'
+        assert main(['-a', '-o', str(everything), '--duration', '2.5']) == 0
+    finally:
+        talker.close()
+    topics = bag_summary(named)['topics']
+    assert sorted(topics) == ['/bot/counter', '/bot/imu/data_raw']
+    assert topics['/bot/counter']['type'] == 'std_msgs/msg/Int32'
+    assert topics['/bot/counter']['count'] > 10 and topics['/bot/imu/data_raw']['count'] > 10
+    imu = read_bag(named, ['/bot/imu/data_raw'])['/bot/imu/data_raw']
+    assert all(t == m.header.stamp.sec * 10**9 for t, m in imu)  # bag time = header stamp
+    topics = bag_summary(everything)['topics']
+    assert {'/bot/counter', '/bot/imu/data_raw'} <= set(topics)
+    assert topics['/bot/counter']['count'] > 10
+    # An existing output folder is one clear line and exit code 2.
+    assert main(['-o', str(named), '--duration', '0.1']) == 2
+    assert 'already exists' in capsys.readouterr().err
+
+
+def test_play_cli_republishes_with_the_recorded_stamps(tmp_path):
+    """The play CLI (--clock, --rate) -> a recorder: the same stamps come back, same names."""
+    import threading
+    import time
+
+    from balancebot_bringup.play import main as play
+    from balancebot_bringup.recorder import BagRecorder
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    bag = tmp_path / 'bag'
+    run_graph(GraphConfig(controller='lqr', duration_s=0.3), runner='one', bag=bag,
+              timeout_s=60.0)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    rec = BagRecorder(tmp_path / 'copy', ['imu/data_raw', 'joint_states', '/clock'],
+                      context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(rec.node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.02)
+
+    thread = threading.Thread(target=spin)
+    thread.start()
+    try:
+        assert play([str(bag), '--topics', 'imu/data_raw', 'joint_states', '--clock',
+                     '--rate', '2', '--delay', '5']) == 0
+        time.sleep(0.5)
+    finally:
+        stop.set()
+        thread.join()
+        rec.close()
+        ex.shutdown(timeout_sec=1.0)
+        rec.node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    want = read_bag(bag, ['imu/data_raw'])['/imu/data_raw']
+    got = read_bag(tmp_path / 'copy', ['imu/data_raw', '/clock'])
+    assert sorted({t for t, _ in got['/imu/data_raw']}) == sorted({t for t, _ in want})
+    assert {t for t, _ in got['/clock']} == {t for t, _ in want}
+
+
+def test_play_cli_errors_are_one_line_and_exit_code_2(tmp_path, capsys):
+    from balancebot_bringup.play import main as play
+
+    assert play([str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count('\n') == 0 and 'not a rosbag2' in err
+    assert play([str(tmp_path), '--rate', '-1']) == 2
