@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from balancebot_control.interfaces import Controller, ControllerError
 
@@ -65,13 +65,76 @@ def check_rows(index: NDArray[np.intp] | Sequence[int], size: int) -> NDArray[np
     return idx
 
 
+class RowBatch:
+    """Base of the batched cores: per-row arrays (row = last axis) named in ``_row_arrays``.
+
+    :meth:`keep` re-indexes them and the sub-batches of ``_children`` (a copy, in the given
+    order); subclasses that hold views rebuild them in :meth:`_take`.
+    """
+
+    _row_arrays: tuple[str, ...] = ()
+    _children: tuple[str, ...] = ()
+
+    @property
+    def size(self) -> int:
+        """Number of rows ``B`` currently held."""
+        return int(np.shape(getattr(self, self._row_arrays[0]))[-1])
+
+    def keep(self, index: NDArray[np.intp] | Sequence[int]) -> None:
+        """Keep only rows ``index`` (distinct, in that order); the others are dropped."""
+        self._take(check_rows(index, self.size))
+
+    def _take(self, idx: NDArray[np.intp]) -> None:
+        for name in self._row_arrays:
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[..., idx]))
+        for name in self._children:
+            getattr(self, name)._take(idx)
+
+    def _check_inputs(self, t_s: ArrayLike, obs: ArrayLike, x_ref: ArrayLike,
+                      theta_ref: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+        """The compute inputs as float arrays of shapes (B,), (B, 4), (B,), (B,); NaN rejected."""
+        b = self.size
+        o = np.asarray(obs, dtype=float)
+        if o.shape != (b, 4):
+            msg = f'{type(self).__name__}: obs must have shape ({b}, 4), got {o.shape}'
+            raise BatchControlError(msg)
+        out = [np.broadcast_to(np.asarray(v, dtype=float), (b,))
+               for v in (t_s, x_ref, theta_ref)]
+        bad = np.isnan(o).any(axis=1)
+        if bad.any():
+            rows = np.flatnonzero(bad).tolist()
+            msg = f'{type(self).__name__}: NaN observation in row(s) {rows}: {o[bad].tolist()}'
+            raise BatchControlError(msg)
+        return out[0], o, out[1], out[2]
+
+
 def make_batch_controller(controllers: Sequence[Controller]) -> BatchController | None:
     """Batch of the scalar ``controllers`` (built and reset), or None without a batched version.
 
-    All controllers must be of one type (one registry name); with None the caller loops over
-    the scalar objects instead.
+    Supported: :class:`~.lqr.LQRController`, :class:`~.pid.PIDController` and
+    :class:`~.learning.FuzzyController` (dflc, dflc-literal, mjaya-dflc, t1fnn, fcmac) - exact
+    classes, since a subclass may change ``compute``. All controllers must be of one class (and,
+    for the fuzzy ones, one learner structure); rows may differ in every parameter (scenario,
+    learning rates, priors, options). None: the caller loops over the scalar objects.
     """
+    from balancebot_control.batch_classical import BatchLQR, BatchPID
+    from balancebot_control.batch_fuzzy import BatchFuzzyController, fuzzy_batchable
+    from balancebot_control.learning import FuzzyController
+    from balancebot_control.lqr import LQRController
+    from balancebot_control.pid import PIDController
+
     if not controllers:
         msg = 'make_batch_controller needs at least one controller'
         raise BatchControlError(msg)
+    kinds = {type(c) for c in controllers}
+    if len(kinds) > 1:
+        msg = f'a batch mixes controller classes {sorted(k.__name__ for k in kinds)}'
+        raise BatchControlError(msg)
+    kind = kinds.pop()
+    if kind is LQRController:
+        return BatchLQR(controllers)  # type: ignore[arg-type]
+    if kind is PIDController:
+        return BatchPID(controllers)  # type: ignore[arg-type]
+    if kind is FuzzyController and all(fuzzy_batchable(c) for c in controllers):
+        return BatchFuzzyController(controllers)  # type: ignore[arg-type]
     return None
