@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 from balancebot_node_helpers.node_main import run_node
+from balancebot_node_helpers.parameters import NumericParametersMixin
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (
@@ -111,7 +112,7 @@ class BoardClock:
         return board_s + self.offset_s
 
 
-class SerialBridgeNode(Node):
+class SerialBridgeNode(NumericParametersMixin, Node):
     """Serial bridge to the Mega 2560 firmware (see module docstring)."""
 
     def __init__(self, node_name: str = 'serial_bridge', **kwargs: Any) -> None:

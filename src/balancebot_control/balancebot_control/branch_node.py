@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from balancebot_node_helpers.parameters import NumericParametersMixin
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -47,7 +48,7 @@ ETA_NAMES = ('eta_w', 'eta_c', 'eta_sigma')
 GAIN_NAMES = ('output_gain', 'u_max', 'error_rate_weight')
 
 
-class BranchNode(SampleInputsMixin, Node):
+class BranchNode(NumericParametersMixin, SampleInputsMixin, Node):
     """One DFLC branch (or T1FNN/FCMAC) behind ROS topics (see module docstring)."""
 
     def __init__(self, node_name: str | None = None, *, branch: str | None = None,
@@ -86,8 +87,17 @@ class BranchNode(SampleInputsMixin, Node):
         self.controller = make_controller(learner, self._scenario, **options)
         self.core = getattr(self.controller, self.branch_name)
         # Live parameters: defaults are the core's preset values (yaml/CLI override them).
+        # Rates the controller holds at 0 (the wheel antecedents under the position loop,
+        # docs/dflc.md) are read-only 0: `param get` shows the value in effect.
+        self.frozen_eta = tuple(getattr(self.controller, 'frozen_eta', {}).get(self.branch_name,
+                                                                                ()))
         for key in ETA_NAMES:
             lo, hi = ETA_BOUNDS[key]
+            if key in self.frozen_eta:
+                self.declare_parameter(key, 0.0, float_descriptor(
+                    f'Learning rate {key}: held at 0 by the position loop (docs/dflc.md).',
+                    0.0, hi, read_only=True), ignore_override=True)
+                continue
             self.declare_parameter(key, float(self.core.eta[key]), float_descriptor(
                 f'Learning rate {key} (Table 1: {lo:g} .. {hi:g}; 0 freezes).', 0.0, hi))
         self.declare_parameter('output_gain', float(self.core.output_gain), float_descriptor(
@@ -135,9 +145,8 @@ class BranchNode(SampleInputsMixin, Node):
         core = self.core
         if any(k in values for k in ETA_NAMES):
             eta = {k: float(values.get(k, core.eta[k])) for k in ETA_NAMES}
-            # Rates the controller holds at 0 (wheel antecedents under the position loop,
-            # docs/dflc.md) stay 0 here too, so the graph keeps matching the core runner.
-            for k in getattr(self.controller, 'frozen_eta', {}).get(self.branch_name, ()):
+            # Rates the controller holds at 0 stay 0 (the graph keeps matching the core runner).
+            for k in self.frozen_eta:
                 eta[k] = 0.0
             core.set_learning_rates(eta['eta_w'], eta['eta_c'], eta['eta_sigma'])
         if 'output_gain' in values:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from balancebot_node_helpers.parameters import NumericParametersMixin
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -39,7 +40,7 @@ from balancebot_control.ros_conversions import (
 CLASSICAL = ('lqr', 'pid')
 
 
-class ClassicalNode(SampleInputsMixin, Node):
+class ClassicalNode(NumericParametersMixin, SampleInputsMixin, Node):
     """LQR or PID on imu/data + joint_states -> wheel_torque_cmd (see module docstring)."""
 
     def __init__(self, node_name: str = 'classical', **kwargs: Any) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from balancebot_node_helpers.parameters import NumericParametersMixin
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -36,7 +37,7 @@ from balancebot_control.ros_conversions import (
 )
 
 
-class FusionNode(Node):
+class FusionNode(NumericParametersMixin, Node):
     """Eq 4 fusion with saturation, fall and stale-input cutoffs (see module docstring)."""
 
     def __init__(self, node_name: str = 'fusion', **kwargs: Any) -> None:

@@ -16,6 +16,7 @@ import math
 import time
 from typing import Any
 
+from balancebot_node_helpers.parameters import NumericParametersMixin
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -38,7 +39,7 @@ from balancebot_control.ros_conversions import (
 KALMAN_PARAMS = ('q_angle', 'q_bias', 'r_measure')
 
 
-class ImuFilterNode(Node):
+class ImuFilterNode(NumericParametersMixin, Node):
     """Raw MPU6050 stream -> filtered pitch and pitch rate (see module docstring)."""
 
     def __init__(self, node_name: str = 'imu_filter', **kwargs: Any) -> None:

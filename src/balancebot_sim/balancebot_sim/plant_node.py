@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 from balancebot_node_helpers.node_main import run_node
+from balancebot_node_helpers.parameters import NumericParametersMixin
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (
@@ -135,7 +136,7 @@ def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
-class PlantNode(Node):
+class PlantNode(NumericParametersMixin, Node):
     """Simulated robot behind the fixed sensor/command interface (see module docstring)."""
 
     def __init__(self, node_name: str = 'plant', **kwargs: Any) -> None:

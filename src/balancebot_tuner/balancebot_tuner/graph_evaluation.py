@@ -239,6 +239,9 @@ class GraphEpisodeRunner:
         self._get: dict[str, Any] = {}
         self._describe: dict[str, Any] = {}
         self._reset: dict[str, Any] = {}
+        #: Learning rates a branch declares read-only (held at 0, e.g. the wheel antecedents
+        #: under the position loop): never set on that branch.
+        self.frozen_eta: dict[str, set[str]] = {}
         for name in (plant, *settings.branch_nodes):
             self._set[name] = node.create_client(SetParameters, f'{name}/set_parameters')
             self._get[name] = node.create_client(GetParameters, f'{name}/get_parameters')
@@ -347,6 +350,11 @@ class GraphEpisodeRunner:
         return [f.result() for _l, _c, f in futures]
 
     # -- graph preparation ----------------------------------------------------------------------
+    def _writable(self, branch: str, values: dict[str, Any]) -> dict[str, Any]:
+        """``values`` without the learning rates ``branch`` holds read-only."""
+        frozen = self.frozen_eta.get(branch, set())
+        return {k: v for k, v in values.items() if k not in frozen}
+
     @staticmethod
     def _param_msgs(values: dict[str, Any]) -> list[Any]:
         from rclpy.parameter import Parameter
@@ -383,7 +391,8 @@ class GraphEpisodeRunner:
         calls = [(f'{b} get', self._get[b], GetParameters.Request(names=names))
                  for b in st.branch_nodes]
         calls += [(f'{b} describe', self._describe[b],
-                   DescribeParameters.Request(names=['seed'])) for b in st.branch_nodes]
+                   DescribeParameters.Request(names=['seed', *ETA_NAMES]))
+                  for b in st.branch_nodes]
         calls += [(f'{n} warm-up', self._set[n], SetParameters.Request(parameters=[]))
                   for n in (st.plant_node, *st.branch_nodes)]
         for attempt in range(3):
@@ -413,6 +422,7 @@ class GraphEpisodeRunner:
             seed = int(vals['seed'])
             seeds.add(seed if seed >= 0 else int(scenario.seed))
             writable.append(bool(desc.descriptors) and not desc.descriptors[0].read_only)
+            self.frozen_eta[b] = {d.name for d in desc.descriptors[1:] if d.read_only}
             if b == st.branch_nodes[0]:
                 self.default_eta = {k: float(vals[k]) for k in ETA_NAMES}
         self.branch_seed_writable = all(writable)
@@ -540,7 +550,8 @@ class GraphEpisodeRunner:
         plant_values = {'scenario': st.scenario, 'seed': seed,
                         'duration_s': float(scenario.duration_s), 'initial_tilt_deg': math.nan}
         calls = [(f'{b} eta', self._set[b],
-                  SetParameters.Request(parameters=self._param_msgs(branch_values)))
+                  SetParameters.Request(parameters=self._param_msgs(self._writable(b,
+                                                                                   branch_values))))
                  for b in st.branch_nodes]
         calls.append((f'{st.plant_node} scenario', self._set[st.plant_node],
                       SetParameters.Request(parameters=self._param_msgs(plant_values))))
@@ -614,7 +625,7 @@ class GraphEpisodeRunner:
         from rcl_interfaces.srv import SetParameters
 
         calls = [(f'{b} eta', self._set[b],
-                  SetParameters.Request(parameters=self._param_msgs(eta)))
+                  SetParameters.Request(parameters=self._param_msgs(self._writable(b, eta))))
                  for b in self.settings.branch_nodes]
         for (label, _c, _r), resp in zip(calls, self.call_all(calls), strict=True):
             bad = [r.reason for r in resp.results if not r.successful]

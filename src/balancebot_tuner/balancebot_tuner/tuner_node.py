@@ -25,6 +25,7 @@ import time
 import traceback
 from typing import Any
 
+from balancebot_node_helpers.parameters import NumericParametersMixin
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -177,7 +178,7 @@ def settings_from_values(values: dict[str, Any]) -> TuneSettings:
         episode_timeout_s=float(values['episode_timeout_s'])).check()
 
 
-class TunerNode(Node):
+class TunerNode(NumericParametersMixin, Node):
     """MJaya tuner driving the live graph (see module docstring)."""
 
     def __init__(self, node_name: str = 'tuner', **kwargs: Any) -> None:
