@@ -89,6 +89,11 @@ class ComplementaryFilter:
         return self._angle, self._rate, self._bias
 
     @property
+    def initial(self) -> tuple[float, float]:
+        """Initial estimate ``(angle0 rad, bias0 rad/s)`` restored by :meth:`reset`."""
+        return self._init
+
+    @property
     def angle(self) -> float:
         """Current angle estimate, rad."""
         return self._angle

@@ -125,6 +125,11 @@ class TiltKalmanFilter:
         return self._angle, self._rate, self._bias
 
     @property
+    def initial(self) -> tuple[float, float, float, float]:
+        """Initial estimate and covariance diagonal ``(angle0, bias0, P00, P11)`` (reset)."""
+        return self._init
+
+    @property
     def angle(self) -> float:
         """Current angle estimate, rad."""
         return self._angle

@@ -16,6 +16,12 @@ random initial fuzzy weights) is ``default_rng(SeedSequence(seed).spawn(1)[0])``
 stream. The same seed therefore gives the same trajectory, and the plant noise does not change
 when a controller draws more or fewer random numbers.
 
+Design model vs true plant: ``scenario`` is the DESIGN scenario the robot's software knows (the
+controller is built from it, the estimator uses its wheel radius, sample time and initial x, the
+set points are its ``x_ref_m``/``theta_ref_deg``); ``plant_scenario`` (default: the same) is the
+TRUE plant, actuator, sensors, noise and disturbances that are simulated, and the trajectory's
+``scenario``. A mismatch study changes only ``plant_scenario`` (``evaluate --mismatch``).
+
 ``controller_time_us`` is the wall-clock time of ``controller.compute`` alone (perf_counter_ns),
 the figure compared with the paper's Table 3 computation time; the runner's own overhead per step
 is measured by bench/ (see docs/metrics.md).
@@ -47,7 +53,7 @@ class EpisodeError(ValueError):
 class Trajectory:
     """Everything recorded in one episode (SI units; row k = sample k at ``t_s[k]``).
 
-    scenario : the Scenario run (with ``seed`` set to the seed used).
+    scenario : the Scenario simulated, i.e. the true plant (with ``seed`` set to the seed used).
     controller_name, seed : what ran.
     t_s : (N,) sample times, s.
     state : (N, 4) true state [x, x_dot, theta, theta_dot].
@@ -61,6 +67,8 @@ class Trajectory:
         wheel_velocity_rad_s (N, 2): the sensor samples.
     final_state : (4,) true state after the last period (the fall state if it fell).
     gyro_bias_est_radps : (N,) the estimator's gyro bias estimate.
+    design_scenario : the scenario the controller and estimator were built from (module doc);
+        the same as ``scenario`` without a mismatch.
     """
 
     scenario: Any
@@ -78,6 +86,7 @@ class Trajectory:
     measurements: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     final_state: NDArray[np.float64] = field(default_factory=lambda: np.zeros(4))
     gyro_bias_est_radps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    design_scenario: Any = None
 
     def __len__(self) -> int:
         """Number of rows N."""
@@ -96,18 +105,25 @@ def _check_seed(seed: Any) -> int:
     return int(seed)
 
 
+def with_seed(scenario: Any, seed: int) -> Any:
+    """``scenario`` with ``seed`` (the same object when it already has it)."""
+    return scenario if seed == scenario.seed else dataclasses.replace(scenario, seed=seed)
+
+
 def run_episode(scenario: Any, controller: Controller | str, seed: int | None = None,
                 controller_options: dict[str, Any] | None = None,
-                estimator_options: dict[str, Any] | None = None) -> Trajectory:
+                estimator_options: dict[str, Any] | None = None, *,
+                plant_scenario: Any | None = None) -> Trajectory:
     """Run one closed-loop episode and record it (module doc).
 
     ``controller`` is a Controller object or a registry name (built for ``scenario`` with
     ``controller_options``); ``seed`` None uses ``scenario.seed``; ``estimator_options`` go to
-    :class:`~balancebot_control.estimation.StateEstimator`.
+    :class:`~balancebot_control.estimation.StateEstimator`; ``plant_scenario`` is the true
+    plant simulated (None: ``scenario`` itself; module doc, "Design model vs true plant").
     """
     seed = _check_seed(scenario.seed if seed is None else seed)
-    if seed != scenario.seed:
-        scenario = dataclasses.replace(scenario, seed=seed)
+    scenario = with_seed(scenario, seed)
+    plant = scenario if plant_scenario is None else with_seed(plant_scenario, seed)
     if isinstance(controller, str):
         ctrl: Controller = make_controller(controller, scenario, **(controller_options or {}))
     else:
@@ -118,10 +134,10 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
         ctrl = controller
     ctrl.reset(controller_rng(seed))
     estimator = StateEstimator(scenario, **(estimator_options or {}))
-    sim = Simulator(scenario, rng=np.random.default_rng(seed))
+    sim = Simulator(plant, rng=np.random.default_rng(seed))
     sample = sim.sample
 
-    steps = scenario.steps
+    steps = plant.steps
     n_max = steps + 1
     t = np.zeros(n_max)
     state = np.zeros((n_max, 4))
@@ -182,10 +198,11 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
     rows = n + 1 if fallen else n
     telemetry = {key: arr[:rows].copy() for key, arr in tel.items()}
     return Trajectory(
-        scenario=scenario, controller_name=str(getattr(ctrl, 'name', type(ctrl).__name__)),
+        scenario=plant, controller_name=str(getattr(ctrl, 'name', type(ctrl).__name__)),
         seed=seed, t_s=t[:rows].copy(), state=state[:rows].copy(), estimate=est[:rows].copy(),
         torque_cmd_nm=u_cmd[:rows].copy(), torque_applied_nm=u_app[:rows].copy(),
         fallen=bool(fallen), fall_time_s=sim.fall_time_s if fallen else None,
         controller_time_us=dt_us[:rows].copy(), telemetry=telemetry,
         measurements={k: v[:rows].copy() for k, v in meas.items()},
-        final_state=final_state, gyro_bias_est_radps=bias[:rows].copy())
+        final_state=final_state, gyro_bias_est_radps=bias[:rows].copy(),
+        design_scenario=scenario)
