@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 from balancebot_node_helpers.node_main import run_node
 from balancebot_node_helpers.parameters import NumericParametersMixin
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -47,6 +46,7 @@ from sensor_msgs.msg import Imu, JointState
 from balancebot_bridge import motor_map
 from balancebot_bridge import protocol as p
 from balancebot_bridge.link import SerialLink
+from balancebot_node_helpers import diagnostics
 
 WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -153,7 +153,8 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._imu_pub = self.create_publisher(Imu, 'imu/data_raw', qos_profile_sensor_data)
         self._joint_pub = self.create_publisher(JointState, 'joint_states',
                                                 qos_profile_sensor_data)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag = diagnostics.Diagnostics(self, 'serial link',
+                                             hardware_id=str(gp('port').value))
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
                            if gp('publish_clock').value else None)
         self._cmd_sub = self.create_subscription(WrenchStamped, 'wheel_torque_cmd',
@@ -520,26 +521,18 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._frames_in_period = 0
         self._last_diag_s = now
         stats = self.link_statistics()
-        status = DiagnosticStatus()
-        status.name = f'{self.get_name()}: serial link'
-        status.hardware_id = self._link.port
         expected = self._config.rate_hz
         if not self._link.connected.is_set():
-            status.level, status.message = DiagnosticStatus.ERROR, 'disconnected'
+            level, message = diagnostics.ERROR, 'disconnected'
         elif self._board_faults & (p.Fault.TILT | p.Fault.IMU):
-            status.level, status.message = DiagnosticStatus.ERROR, (
-                f'board fault {stats["board_fault_names"]}')
+            level, message = diagnostics.ERROR, f'board fault {stats["board_fault_names"]}'
         elif not self._configured or self._frame_rate_hz < 0.9 * expected:
-            status.level, status.message = DiagnosticStatus.WARN, (
+            level, message = diagnostics.WARN, (
                 'not configured' if not self._configured
                 else f'frame rate {self._frame_rate_hz:.1f} Hz < {expected} Hz')
         else:
-            status.level, status.message = DiagnosticStatus.OK, 'streaming'
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in stats.items()]
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [status]
-        self._diag_pub.publish(array)
+            level, message = diagnostics.OK, 'streaming'
+        self._diag.publish(level, message, stats)
 
     # -------------------------------------------------------------------------- shutdown
     def destroy_node(self) -> None:

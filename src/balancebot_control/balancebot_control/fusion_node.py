@@ -5,6 +5,9 @@ Pairs the two branch outputs and the filtered tilt (``imu/data``) by stamp and r
 ``u = sat(alpha u_theta + (1 - alpha) u_x)``, latched zero torque once ``|theta|`` exceeds the fall
 cutoff. Stale-input cutoff: when a sample's inputs stay incomplete for ``stale_timeout_s`` (wall
 clock), zero torque is published for it (a branch died or lags); ``~/reset`` clears the latch.
+``/diagnostics`` (1 s, and at once when the latch trips): ERROR while the fall latch holds, WARN
+when stale-input cutoffs or skipped non-finite inputs happened in the last period, else OK; values
+= fall latch, counts of commands, cutoffs and skipped inputs, the last command's stamp.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from balancebot_control.ros_conversions import (
     steady_clock,
     wrench_torque,
 )
+from balancebot_node_helpers import diagnostics
 
 
 class FusionNode(NumericParametersMixin, Node):
@@ -61,8 +65,11 @@ class FusionNode(NumericParametersMixin, Node):
                                  math.radians(float(self.get_parameter('fall_cutoff_deg').value)))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.stale_cutoffs = 0
+        self.skipped_inputs = 0
+        self.commands = 0
+        self._reported = (0, 0)
         self._pub = self.create_publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
-        self._pairs = PairedInputs(('u_theta', 'u_x', 'imu'), self._compute, self._pub.publish,
+        self._pairs = PairedInputs(('u_theta', 'u_x', 'imu'), self._compute, self._publish,
                                    self._warn, on_restart=self.core.reset)
         qos = command_qos()
         self._subs = [
@@ -74,6 +81,8 @@ class FusionNode(NumericParametersMixin, Node):
         self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
         period = min(0.05, 0.5 * float(self.get_parameter('stale_timeout_s').value))
         self._timer = self.create_timer(period, self._on_stale_check, clock=steady_clock())
+        self.diagnostics = diagnostics.Diagnostics(self, 'torque fusion',
+                                                   update=self.diagnostic_status)
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         values = {p.name: p.value for p in params}
@@ -93,14 +102,37 @@ class FusionNode(NumericParametersMixin, Node):
     def _warn(self, text: str) -> None:
         self.get_logger().warning(text, throttle_duration_sec=1.0)
 
+    def _publish(self, msg: WrenchStamped) -> None:
+        self.commands += 1
+        self._pub.publish(msg)
+
+    def diagnostic_status(self) -> tuple[str, str, dict[str, Any]]:
+        """(level, message, values) of ``/diagnostics`` (see module docstring)."""
+        new_cutoffs = self.stale_cutoffs - self._reported[0]
+        new_skipped = self.skipped_inputs - self._reported[1]
+        self._reported = (self.stale_cutoffs, self.skipped_inputs)
+        last = self._pairs.last_key
+        values = {'fall_latched': self.core.fallen, 'commands': self.commands,
+                  'stale_cutoffs': self.stale_cutoffs, 'skipped_inputs': self.skipped_inputs,
+                  'last_command_stamp_s': None if last is None else last * 1e-9}
+        if self.core.fallen:
+            return (diagnostics.ERROR, 'fall latch: zero torque until ~/reset or a new episode',
+                    values)
+        if new_cutoffs or new_skipped:
+            return (diagnostics.WARN, f'{new_cutoffs} stale-input cutoff(s), {new_skipped} '
+                    'non-finite torque input(s) skipped in the last period', values)
+        return diagnostics.OK, 'fusing', values
+
     def _on_u(self, slot: str, msg: WrenchStamped) -> None:
         u = wrench_torque(msg)
         if not math.isfinite(u):
+            self.skipped_inputs += 1
             self._warn(f'{slot}: non-finite torque {u!r} skipped')
             return
         self._pairs.offer(slot, stamp_key(msg.header), u)
 
     def _on_imu(self, msg: Imu) -> None:
+        # A non-finite tilt is not skipped: the core treats it as a fall (latched zero torque).
         self._pairs.offer('imu', stamp_key(msg.header), imu_pitch(msg)[0])
 
     def _compute(self, key: int, parts: dict[str, Any]) -> WrenchStamped:
@@ -110,6 +142,7 @@ class FusionNode(NumericParametersMixin, Node):
             self.get_logger().warning(
                 f'|theta| = {math.degrees(abs(parts["imu"])):.1f} deg beyond the fall cutoff: '
                 'torque cut to zero until ~/reset')
+            self.diagnostics.publish_update()
         return make_wrench(key, u)
 
     def _on_stale_check(self) -> None:

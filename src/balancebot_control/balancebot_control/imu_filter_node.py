@@ -7,7 +7,10 @@ unobserved). dt comes from header stamps (``constant_dt`` > 0 forces a constant 
 Non-finite samples, and samples older than ``max_age_s`` against the node clock, are skipped with
 a throttled warning; a stamp going backwards (the plant restarted its episode) resets the filter;
 the newest stamp arriving again (the lockstep plant re-sending) is answered with the cached
-output. A wall-clock watchdog warns when input stops.
+output. A wall-clock watchdog warns when input stops. ``/diagnostics`` (1 s): WARN when samples
+were skipped in the last period (counts per reason: non-finite, stale, rejected by the filter) or
+input stopped, else OK. The output's angular-velocity covariance is the input's (gyro noise) with
+the y row and column replaced by the filter's rate variance P11.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from balancebot_control.ros_conversions import (
     stamp_key,
     steady_clock,
 )
+from balancebot_node_helpers import diagnostics
 
 KALMAN_PARAMS = ('q_angle', 'q_bias', 'r_measure')
 
@@ -81,7 +85,13 @@ class ImuFilterNode(NumericParametersMixin, Node):
         self._last_out: Imu | None = None
         self._last_input = time.monotonic()
         self._watchdog_armed = False
+        self._input_lost = False
         self.skipped = 0
+        self.skip_counts = {'non_finite': 0, 'stale': 0, 'rejected': 0}
+        self.filtered = 0
+        self._reported_skips = 0
+        self.diagnostics = diagnostics.Diagnostics(self, 'tilt filter',
+                                                   update=self.diagnostic_status)
         period = 0.5 * float(self.get_parameter('input_timeout_s').value)
         self._watchdog = self.create_timer(period, self._on_watchdog, clock=steady_clock())
 
@@ -123,10 +133,26 @@ class ImuFilterNode(NumericParametersMixin, Node):
         response.message = 'tilt filter reset'
         return response
 
-    def _skip(self, why: str) -> None:
+    def _skip(self, kind: str, why: str) -> None:
         self.skipped += 1
+        self.skip_counts[kind] += 1
         self.get_logger().warning(f'imu/data_raw sample skipped: {why}',
                                   throttle_duration_sec=1.0)
+
+    def diagnostic_status(self) -> tuple[str, str, dict[str, Any]]:
+        """(level, message, values) of ``/diagnostics`` (see module docstring)."""
+        new = self.skipped - self._reported_skips
+        self._reported_skips = self.skipped
+        values = {'filtered': self.filtered, 'skipped': self.skipped,
+                  **{f'skipped_{k}': v for k, v in self.skip_counts.items()},
+                  'input_lost': self._input_lost,
+                  'last_stamp_s': None if self._last_ns is None else self._last_ns * 1e-9}
+        if self._input_lost:
+            timeout = float(self.get_parameter('input_timeout_s').value)
+            return diagnostics.WARN, f'no imu/data_raw for more than {timeout} s', values
+        if new:
+            return diagnostics.WARN, f'{new} sample(s) skipped in the last period', values
+        return diagnostics.OK, 'filtering', values
 
     def _on_imu(self, msg: Imu) -> None:
         self._last_input = time.monotonic()
@@ -145,11 +171,11 @@ class ImuFilterNode(NumericParametersMixin, Node):
         if max_age > 0.0:
             age = (self.get_clock().now().nanoseconds - t_ns) * 1e-9
             if age > max_age:
-                self._skip(f'stale sample ({age:.3f} s old > max_age_s {max_age} s)')
+                self._skip('stale', f'stale sample ({age:.3f} s old > max_age_s {max_age} s)')
                 return
         accel, gyro = imu_arrays(msg)
         if not all_finite(accel, gyro):
-            self._skip('non-finite accelerometer or gyro value')
+            self._skip('non_finite', 'non-finite accelerometer or gyro value')
             return
         dt = None
         if self._last_ns is not None:
@@ -160,7 +186,7 @@ class ImuFilterNode(NumericParametersMixin, Node):
         try:
             theta, rate, _bias = self._estimator.update(accel, gyro, dt)
         except EstimationError as exc:
-            self._skip(str(exc))
+            self._skip('rejected', str(exc))
             return
         self._last_ns = t_ns
         out = Imu()
@@ -171,13 +197,17 @@ class ImuFilterNode(NumericParametersMixin, Node):
         p = getattr(self._estimator.filter, 'covariance', None)
         angle_var = float(p[0, 0]) if p is not None else 0.0
         rate_var = float(p[1, 1]) if p is not None else 0.0
-        fill_filtered_imu(out, theta, rate, angle_var, rate_var)
+        fill_filtered_imu(out, theta, rate, angle_var, rate_var,
+                          gyro_covariance=msg.angular_velocity_covariance)
+        self.filtered += 1
         self._last_out = out
         self._pub.publish(out)
 
     def _on_watchdog(self) -> None:
         timeout = float(self.get_parameter('input_timeout_s').value)
-        if self._watchdog_armed and time.monotonic() - self._last_input > timeout:
+        self._input_lost = (self._watchdog_armed
+                            and time.monotonic() - self._last_input > timeout)
+        if self._input_lost:
             self.get_logger().warning(f'no imu/data_raw for more than {timeout} s',
                                       throttle_duration_sec=5.0)
 

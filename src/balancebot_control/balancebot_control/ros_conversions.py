@@ -108,8 +108,16 @@ def imu_pitch(msg: Any) -> tuple[float, float]:
 
 
 def fill_filtered_imu(msg: Any, theta_rad: float, theta_dot_radps: float,
-                      angle_var: float, rate_var: float) -> None:
-    """Write the filtered pitch, its rate and their variances into ``sensor_msgs/Imu``."""
+                      angle_var: float, rate_var: float, *,
+                      gyro_covariance: Any = None) -> None:
+    """Write the filtered pitch, its rate and their variances into ``sensor_msgs/Imu``.
+
+    Orientation covariance: roll and yaw unobserved (:data:`UNOBSERVED_VARIANCE`), pitch
+    ``angle_var``. Angular-velocity covariance (3x3, row-major): x and z are the raw gyro axes
+    passed through, so their rows/columns are those of ``gyro_covariance`` (the raw message's;
+    zeros = unknown); the y row and column are the filtered rate's: ``rate_var`` on the diagonal,
+    0 off it (the bias-corrected rate is a filter output, not the raw y axis).
+    """
     qx, qy, qz, qw = pitch_to_quaternion(theta_rad)
     msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = qx, qy, qz, qw
     msg.angular_velocity.y = float(theta_dot_radps)
@@ -117,7 +125,9 @@ def fill_filtered_imu(msg: Any, theta_rad: float, theta_dot_radps: float,
     cov[0] = cov[8] = UNOBSERVED_VARIANCE
     cov[4] = max(float(angle_var), 0.0)
     msg.orientation_covariance = cov
-    gcov = [0.0] * 9
+    gcov = [0.0] * 9 if gyro_covariance is None else [float(v) for v in gyro_covariance]
+    for i in (1, 3, 5, 7):
+        gcov[i] = 0.0
     gcov[4] = max(float(rate_var), 0.0)
     msg.angular_velocity_covariance = gcov
 
@@ -377,13 +387,23 @@ class SampleInputsMixin:
         self.get_logger().warning(text, throttle_duration_sec=1.0)  # type: ignore[attr-defined]
 
     def _on_imu(self, msg: Any) -> None:
-        self._pairs.offer('imu', stamp_key(msg.header), imu_pitch(msg))
+        value = imu_pitch(msg)
+        if not all_finite(value):
+            # Skipped, never fed to the core: one NaN would poison the adapted parameters.
+            self._warn(f'imu/data stamped {stamp_seconds(msg.header):.6f} s skipped: '
+                       f'non-finite tilt or rate {value}')
+            return
+        self._pairs.offer('imu', stamp_key(msg.header), value)
 
     def _on_joints(self, msg: Any) -> None:
         try:
             value = joint_arrays(msg)
         except ValueError as exc:
             self._warn(str(exc))
+            return
+        if not all_finite(*value):
+            self._warn(f'joint_states stamped {stamp_seconds(msg.header):.6f} s skipped: '
+                       f'non-finite wheel angle or rate {[list(v) for v in value]}')
             return
         self._pairs.offer('joints', stamp_key(msg.header), value)
 

@@ -20,6 +20,11 @@ Modes (``mode``, read-only):
 ``~/reset`` (std_srvs/Trigger) restarts the episode from ``scenario``/``seed``/
 ``initial_tilt_deg``/``duration_s``. Sample-to-command latency (wall clock) is measured for every
 answered sample (sample 0 excluded: it waits for the graph to start) and reported in the status.
+The status is also published on ``/diagnostics`` (key/values, 1 s and at every change): ERROR
+once the episode fell, WARN when realtime periods ran on zero torque (command timeouts) in the
+last period, else OK. ``imu/data_raw`` carries the sensor model's noise variances (scenario
+``noise.sensor_std``: gyro sigma^2 (rad/s)^2, accelerometer (sigma g)^2 (m/s^2)^2 per axis; the
+quantization's LSB^2/12 is below 1e-6 of them and left out).
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from balancebot_node_helpers import diagnostics
 from balancebot_sim.scenario import Scenario, load_scenario
 from balancebot_sim.simulator import SensorSample, Simulator
 
@@ -77,12 +83,20 @@ def sample_stamp_ns(sample: SensorSample) -> int:
     return round(float(sample.t_s) * 1e9)
 
 
-def imu_msg_from_sample(sample: SensorSample, frame_id: str = 'imu_link') -> Imu:
-    """SensorSample -> raw ``sensor_msgs/Imu`` (no orientation: covariance[0] = -1)."""
+def imu_msg_from_sample(sample: SensorSample, frame_id: str = 'imu_link', *,
+                        gyro_var: float = 0.0, accel_var: float = 0.0) -> Imu:
+    """SensorSample -> raw ``sensor_msgs/Imu`` (no orientation: covariance[0] = -1).
+
+    ``gyro_var`` ((rad/s)^2) and ``accel_var`` ((m/s^2)^2) fill the diagonals of the angular
+    velocity and linear acceleration covariances (0: unknown).
+    """
     msg = Imu()
     _set_stamp(msg.header, sample_stamp_ns(sample))
     msg.header.frame_id = frame_id
     msg.orientation_covariance[0] = -1.0
+    for i in (0, 4, 8):
+        msg.angular_velocity_covariance[i] = float(gyro_var)
+        msg.linear_acceleration_covariance[i] = float(accel_var)
     g = np.asarray(sample.gyro_radps, dtype=np.float64)
     a = np.asarray(sample.accel_mps2, dtype=np.float64)
     msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(v) for v in g)
@@ -205,6 +219,11 @@ class PlantNode(NumericParametersMixin, Node):
         self._t_end = None
         self._timer = None
         self._armed = False
+        self._gyro_var = self._accel_var = 0.0
+        self._reported_timeouts = 0
+        self._state = 'idle'
+        self.diagnostics = diagnostics.Diagnostics(self, 'simulated plant',
+                                                   update=self.diagnostic_status)
         period = min(0.05, float(self.get_parameter('resend_period_s').value) / 2.0)
         self._resend_timer = self.create_timer(period, self._on_resend_check, clock=self._steady)
         self._publish_status('idle')
@@ -255,6 +274,9 @@ class PlantNode(NumericParametersMixin, Node):
         """(Re)start from the scenario in the parameters and publish sample 0."""
         scenario = self.build_scenario()
         self._scenario = scenario
+        sigma = float(scenario.noise.sensor_std)
+        self._gyro_var = sigma ** 2
+        self._accel_var = (sigma * float(scenario.plant.gravity_mps2)) ** 2
         if self._sim is None:
             self._sim = Simulator(scenario)
             sample = self._sim.reset()
@@ -292,7 +314,8 @@ class PlantNode(NumericParametersMixin, Node):
         if not resend:
             self._truth_pub.publish(odometry_msg_from_state(t_ns, sim.state))
         self._joint_pub.publish(joint_state_msg_from_sample(sample))
-        self._imu_pub.publish(imu_msg_from_sample(sample))
+        self._imu_pub.publish(imu_msg_from_sample(sample, gyro_var=self._gyro_var,
+                                                  accel_var=self._accel_var))
         now = time.perf_counter()
         self._last_progress = time.monotonic()
         if t_ns not in self._sent:
@@ -352,7 +375,22 @@ class PlantNode(NumericParametersMixin, Node):
         }
 
     def _publish_status(self, state: str) -> None:
+        self._state = state
         self._status_pub.publish(String(data=json.dumps(self.status(state))))
+        self.diagnostics.publish_update()
+
+    def diagnostic_status(self) -> tuple[str, str, dict[str, Any]]:
+        """(level, message, values) of ``/diagnostics``: the episode status as key/values."""
+        values = self.status(self._state)
+        new = self._timeouts - self._reported_timeouts
+        self._reported_timeouts = self._timeouts
+        text = f'episode {values["episode"]} {self._state}'
+        if values['fallen']:
+            return diagnostics.ERROR, f'{text}: fell at t = {values["fall_time_s"]} s', values
+        if new > 0:
+            return (diagnostics.WARN, f'{text}: {new} period(s) on zero torque (no command '
+                    'newer than command_timeout_s)', values)
+        return diagnostics.OK, text, values
 
     # -- callbacks ------------------------------------------------------------------------------
 

@@ -6,7 +6,9 @@ with the reason, while a run is in progress or when a parameter/graph check fail
 ``~/tune`` again with the same ``output_dir`` resumes; the branches get back the learning rates
 they had before the run, also after a failure when they still answer). Progress goes to the
 latched ``~/status`` (std_msgs/String, one JSON object: state idle|running|finished|cancelled|
-failed, iteration, evaluations, best_j, best_eta, j_default, message, ...) and to the log.
+failed, iteration, evaluations, best_j, best_eta, j_default, message, ...), to ``/diagnostics``
+(the same status as key/values, 1 s and at every change: ERROR failed, WARN cancelled, else OK)
+and to the log.
 
 Each candidate is one lockstep episode per seed of the graph
 (:class:`balancebot_tuner.graph_evaluation.GraphEpisodeRunner`), scored with eq (15) by the
@@ -38,6 +40,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from balancebot_node_helpers import diagnostics
 from balancebot_tuner.graph_evaluation import (
     EFFORTS,
     GraphCancelledError,
@@ -197,6 +200,8 @@ class TunerNode(NumericParametersMixin, Node):
         self._thread_done = True
         self.status: dict[str, Any] = {'state': 'idle', 'message': 'waiting for ~/tune'}
         self.last_summary: dict[str, Any] | None = None
+        self.diagnostics = diagnostics.Diagnostics(self, 'tuning',
+                                                   update=self.diagnostic_status)
         self._publish(self.status)
 
     # -- parameters -----------------------------------------------------------------------------
@@ -227,6 +232,15 @@ class TunerNode(NumericParametersMixin, Node):
         self.status = status
         self._status_pub.publish(String(data=json.dumps(status, allow_nan=False,
                                                          default=str)))
+        self.diagnostics.publish_update()
+
+    def diagnostic_status(self) -> tuple[str, str, dict[str, Any]]:
+        """(level, message, values) of ``/diagnostics``: the status as key/values."""
+        status = dict(self.status)
+        state = str(status.get('state'))
+        level = {'failed': diagnostics.ERROR, 'cancelled': diagnostics.WARN}.get(
+            state, diagnostics.OK)
+        return level, f'{state}: {status.get("message", "")}', status
 
     # -- services -------------------------------------------------------------------------------
     def _on_tune(self, request: Trigger.Request, response: Trigger.Response) -> Any:
