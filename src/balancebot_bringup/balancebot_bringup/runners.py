@@ -1,14 +1,18 @@
 """Runners of the graph description (:mod:`balancebot_bringup.graph`): one process or many.
 
-* :class:`OneProcessRunner`: every node object in one ``SingleThreadedExecutor`` on a private
-  ``Context`` (Python "composition"); extra nodes (probes, a recorder) join the same executor.
-  ``executor='events'`` uses rclpy's experimental ``EventsExecutor`` instead (3-5x the lockstep
-  real-time factor here, ``bench/graph.py``: the stock executor rebuilds its wait set of ~50
-  entities per callback).
+* :class:`OneProcessRunner`: every node object in one executor on a private ``Context``
+  (Python "composition"); extra nodes (probes, a recorder) join the same executor.
 * :class:`MultiProcessRunner`: each node its own process, started from
   ``install/<pkg>/lib/<pkg>/<exe> --ros-args -r __node:=<name> --params-file <file>``, stopped
   with SIGINT (then SIGTERM/SIGKILL if it hangs); :meth:`MultiProcessRunner.dead` reports nodes
-  that exited on their own.
+  that exited on their own. ``executor=`` is passed to every node process as
+  ``BALANCEBOT_EXECUTOR``.
+
+Executor (``executor=`` of both runners and :func:`run_graph`, ``--executor`` of the CLI):
+``events`` (rclpy's experimental ``EventsExecutor``, the default) or ``single``
+(``SingleThreadedExecutor``, which rebuilds its wait set of every entity before each callback);
+``None`` takes ``$BALANCEBOT_EXECUTOR`` (:func:`balancebot_node_helpers.node_main.executor_kind`).
+Figures of both in docs/realtime.md (``bench/graph.py``).
 * :func:`run_graph`: start a runner, optionally record a bag, wait for the plant's episode
   status (finished/fallen) or a timeout, stop; the ``run_graph`` console script wraps it and exits
   nonzero when a node died or the episode did not finish.
@@ -29,7 +33,14 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from balancebot_node_helpers.node_main import spin_until
+from balancebot_node_helpers.node_main import (
+    EXECUTOR_ENV,
+    EXECUTORS,
+    ExecutorChoiceError,
+    executor_kind,
+    spin_until,
+)
+from balancebot_node_helpers.node_main import make_executor as _make_executor
 
 from balancebot_bringup.graph import (
     CONTROLLERS,
@@ -89,28 +100,19 @@ def remap_args(spec: NodeSpec) -> list[str]:
     return args
 
 
-EXECUTORS = ('single', 'events')
-
-
-def make_executor(context: Any, kind: str = 'single') -> Any:
-    """``SingleThreadedExecutor`` (``single``) or rclpy's experimental ``EventsExecutor``."""
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    if kind != 'single':
-        msg = f'executor must be one of {EXECUTORS}, got {kind!r}'
-        raise RunnerError(msg)
-    from rclpy.executors import SingleThreadedExecutor
-
-    return SingleThreadedExecutor(context=context)
+def make_executor(context: Any, kind: str | None = None) -> Any:
+    """An ``events`` or ``single`` executor on ``context`` (None: ``$BALANCEBOT_EXECUTOR``)."""
+    try:
+        return _make_executor(context, kind)
+    except ExecutorChoiceError as exc:
+        raise RunnerError(str(exc)) from None
 
 
 class OneProcessRunner:
     """All nodes of the graph in one executor (see module docstring)."""
 
     def __init__(self, specs: Sequence[NodeSpec], domain_id: int | None = None,
-                 executor: str = 'single') -> None:
+                 executor: str | None = None) -> None:
         self.specs = list(specs)
         self.domain_id = domain_id
         self.executor_kind = executor
@@ -209,11 +211,18 @@ class MultiProcessRunner:
     """Each node its own process (see module docstring)."""
 
     def __init__(self, specs: Sequence[NodeSpec], log_dir: Path | str | None = None,
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, executor: str | None = None) -> None:
         self.specs = list(specs)
         self._tmp = tempfile.TemporaryDirectory(prefix='balancebot-graph-')
         self.log_dir = Path(log_dir) if log_dir is not None else Path(self._tmp.name)
         self.env = dict(os.environ if env is None else env)
+        if executor is not None or EXECUTOR_ENV in self.env:
+            try:
+                self.env[EXECUTOR_ENV] = executor_kind(executor if executor is not None
+                                                       else self.env[EXECUTOR_ENV])
+            except ExecutorChoiceError as exc:
+                raise RunnerError(str(exc)) from None
+        self.executor_kind = self.env.get(EXECUTOR_ENV, executor_kind(None))
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: dict[str, Any] = {}
         self.returncodes: dict[str, int] = {}
@@ -316,7 +325,7 @@ class EpisodeMonitor:
         return self.status.get('state') in ('finished', 'fallen')
 
 
-def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str = 'single',
+def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | None = None,
               bag: Path | str | None = None,
               timeout_s: float = 300.0, log_dir: Path | str | None = None,
               duration_s: float | None = None,
@@ -324,7 +333,9 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str = 'si
     """Run one episode of the graph (optionally recorded); returns status, bag, note, timing.
 
     Waits for the plant's final status (source sim) or ``duration_s`` of wall time (serial).
-    Raises :class:`RunnerError` when a node died.
+    ``executor`` (``events``/``single``; None: ``$BALANCEBOT_EXECUTOR``, else ``events``) spins
+    this process and every node (each node process with ``runner='multi'``). Raises
+    :class:`RunnerError` when a node died.
     """
     import rclpy
     from rclpy.context import Context
@@ -335,7 +346,8 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str = 'si
     specs = build_graph(config, extra_nodes)
     note = graph_note(config)
     one = runner == 'one'
-    graph: Any = OneProcessRunner(specs) if one else MultiProcessRunner(specs, log_dir=log_dir)
+    graph: Any = (OneProcessRunner(specs, executor=executor) if one
+                  else MultiProcessRunner(specs, log_dir=log_dir, executor=executor))
     context = Context()
     rclpy.init(context=context)
     spin = make_executor(context, executor)
@@ -384,7 +396,7 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str = 'si
     result = {
         'status': monitor.status, 'note': note, 'bag': None if bag is None else str(bag),
         'wall_s': wall, 'total_wall_s': time.perf_counter() - t0, 'returncodes': codes,
-        'died': died, 'runner': runner, 'config': {
+        'died': died, 'runner': runner, 'executor': executor_kind(executor), 'config': {
             'source': config.source, 'mode': config.mode, 'controller': config.controller,
             'scenario': config.scenario, 'seed': config.seed},
         'recorded': None if recorder is None else dict(recorder.counts),
@@ -401,8 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description='Run the balancebot graph (one episode).')
     ap.add_argument('--runner', choices=('one', 'multi'), default='multi',
                     help='one process (one executor) or one process per node')
-    ap.add_argument('--executor', choices=EXECUTORS, default='single',
-                    help='one-process runner: SingleThreadedExecutor or EventsExecutor')
+    ap.add_argument('--executor', choices=EXECUTORS, default=None,
+                    help='events (rclpy EventsExecutor) or single (SingleThreadedExecutor) in '
+                         'every process; default: $BALANCEBOT_EXECUTOR, else events')
     ap.add_argument('--controller', choices=CONTROLLERS, default=None)
     ap.add_argument('--scenario', default=None, help='scenario name or YAML path')
     ap.add_argument('--mode', choices=MODES, default=None)

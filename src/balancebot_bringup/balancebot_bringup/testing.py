@@ -25,16 +25,22 @@ def require(condition: bool, reason: str) -> None:
     pytest.skip(reason)
 
 
+#: Both executor kinds, for tests parametrized over them (``events`` first: the default).
+EXECUTORS = node_main.EXECUTORS
+
+
 @contextmanager
-def ros_context() -> Iterator[tuple[Any, Any]]:
-    """A private ``Context`` + ``SingleThreadedExecutor`` (shut down afterwards)."""
+def ros_context(executor: str | None = None) -> Iterator[tuple[Any, Any]]:
+    """A private ``Context`` + an executor (shut down afterwards).
+
+    ``executor``: ``events`` | ``single``; None takes ``$BALANCEBOT_EXECUTOR`` (else events).
+    """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
 
     ctx = Context()
     rclpy.init(context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
+    executor = node_main.make_executor(ctx, executor)
     try:
         yield ctx, executor
     finally:

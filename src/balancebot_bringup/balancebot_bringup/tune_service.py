@@ -31,7 +31,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from balancebot_node_helpers.node_main import spin_until
+from balancebot_node_helpers.node_main import make_executor, spin_until
 
 from balancebot_bringup.graph import (
     GraphConfig,
@@ -49,17 +49,16 @@ LATCHED_DEPTH = 1
 class _Client:
     """A client node in a private context: service calls and the tuner status (spin_once loop)."""
 
-    def __init__(self, name: str = 'tune_service_client') -> None:
+    def __init__(self, name: str = 'tune_service_client', executor: str | None = None) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
 
         self.context = Context()
         rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(self.context, executor)
         self.node = Node(name, context=self.context)
         self.executor.add_node(self.node)
         self.status: dict[str, Any] = {}
@@ -167,8 +166,13 @@ def tune_through_graph(*, population: int, iterations: int, seeds: Sequence[int]
                        out: Path | str | None = None, fresh: bool = False,
                        optimizer_seed: int = 0, timeout_s: float = 3600.0,
                        log_dir: Path | str | None = None,
-                       extra_parameters: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Start graph + tuner, call ``/tuner/tune``, wait for the end; returns the final status."""
+                       extra_parameters: dict[str, Any] | None = None,
+                       executor: str | None = None) -> dict[str, Any]:
+    """Start graph + tuner, call ``/tuner/tune``, wait for the end; returns the final status.
+
+    ``executor`` (``events``/``single``; None: ``$BALANCEBOT_EXECUTOR``, else ``events``) spins
+    every node process and this client.
+    """
     seeds = [int(s) for s in seeds]
     if out is None:
         out = default_out(population, iterations, seeds, scenario, duration_s)
@@ -178,8 +182,8 @@ def tune_through_graph(*, population: int, iterations: int, seeds: Sequence[int]
                        optimizer_seed=optimizer_seed, **(extra_parameters or {}))
     config = tuner_graph_config(GraphConfig(controller='dflc', scenario=scenario, seed=seeds[0],
                                             duration_s=float(duration_s)))
-    graph = MultiProcessRunner(build_graph(config, [tuner]), log_dir=log_dir)
-    client = _Client()
+    graph = MultiProcessRunner(build_graph(config, [tuner]), log_dir=log_dir, executor=executor)
+    client = _Client(executor=executor)
     t0 = time.perf_counter()
     died: dict[str, int] = {}
     try:

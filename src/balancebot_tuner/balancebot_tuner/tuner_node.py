@@ -15,8 +15,9 @@ Each candidate is one lockstep episode per seed of the graph
 offline objective; the optimizer is the offline MJaya core. At the end the best eta is set on the
 branch nodes and written to ``<output_dir>/best_eta.yaml`` (``--params-file`` of both branches).
 
-The run uses its own worker node (``<name>_worker``) and SingleThreadedExecutor in the thread, so
-the services of this node keep answering while episodes run.
+The run uses its own worker node (``<name>_worker``) and executor in the thread, so the services
+of this node keep answering while episodes run. Both executors are the process's choice
+(``BALANCEBOT_EXECUTOR``: ``events``, the default, or ``single``; see node_main).
 """
 
 from __future__ import annotations
@@ -294,13 +295,13 @@ class TunerNode(NumericParametersMixin, Node):
 
     # -- the run (background thread) ------------------------------------------------------------
     def _run(self, settings: TuneSettings) -> None:
-        from rclpy.executors import SingleThreadedExecutor
+        from balancebot_node_helpers.node_main import make_executor
 
         logger = self.get_logger()
         # No global arguments: a process-wide `-r __node:=tuner` must not rename the worker too.
         worker = Node(f'{self.get_name()}_worker', namespace=self.get_namespace(),
                       context=self.context, use_global_arguments=False)
-        executor = SingleThreadedExecutor(context=self.context)
+        executor = make_executor(self.context)
         executor.add_node(worker)
         t0 = time.perf_counter()
         last = dict(self.status)
@@ -369,29 +370,14 @@ class TunerNode(NumericParametersMixin, Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of ``ros2 run balancebot_tuner tuner``."""
-    import rclpy
-    from balancebot_node_helpers.node_main import is_shutdown_race
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    """Entry point of ``ros2 run balancebot_tuner tuner``: a running tuning is cancelled first."""
+    from balancebot_node_helpers.node_main import run_node
 
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TunerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:
-        if not is_shutdown_race(exc):
-            raise
-    finally:
-        if node is not None:
-            node._cancel.set()
-            node.wait(5.0)
-            node.destroy_node()
-        rclpy.try_shutdown()
+    def stop_run(node: TunerNode) -> None:
+        node._cancel.set()
+        node.wait(5.0)
+
+    run_node(TunerNode, args, before_destroy=stop_run)
 
 
 if __name__ == '__main__':
