@@ -47,7 +47,7 @@ firmware: setup
 	$(ENV) bash src/balancebot_bridge/firmware/build.sh
 
 hil: setup
-	$(ENV) python -m balancebot_bridge.hil --scenario $(or $(SCENARIO),case1)
+	$(ENV) python -m balancebot_bringup.hil --scenario $(or $(SCENARIO),case1)
 
 tune-service: setup
 	$(ENV) python -m balancebot_bringup.tune_service --population $(POPULATION) \

@@ -35,7 +35,6 @@ setup(
         'console_scripts': [
             'serial_bridge = balancebot_bridge.bridge_node:main',
             'sim_board = balancebot_bridge.sim_board:main',
-            'hil = balancebot_bridge.hil:main',
         ],
     },
 )

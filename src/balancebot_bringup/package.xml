@@ -12,7 +12,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <!-- recorder.py imports the recorded message types by name: -->
+  <!-- The recorded message types (recorder.py / play.py resolve them by name): -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -27,12 +27,20 @@
   <!-- launch/*.launch.py (full ROS 2 installs only; the pip-only runners do not need them). -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <!-- balancebot.launch.py record:=DIR / play:=BAG run `ros2 bag record -s mcap` / `ros2 bag
+       play` (the pip-only `record` / `play` executables use rosbags instead). -->
+  <exec_depend>ros2bag</exec_depend>
+  <exec_depend>rosbag2_storage_mcap</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- Not declared on purpose: rosbags (PyPI `rosbags`, recorder.py and report.py write and read
-       the bags): it has no rosdep key; install it with pip (requirements.txt pins it). -->
+  <!-- PyPI `rosbags` (recorder.py, play.py, report.py): rosdep key python3-rosbags-pip. -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- pyproject.toml's pytest addopts pass timeout=600: the plugin must be installed. -->
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -39,6 +39,7 @@ setup(
             'report = balancebot_bringup.report:main',
             'demo = balancebot_bringup.demo:main',
             'tune_service = balancebot_bringup.tune_service:main',
+            'hil = balancebot_bringup.hil:main',
         ],
     },
 )

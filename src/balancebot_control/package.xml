@@ -21,6 +21,16 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- pyproject.toml's pytest addopts pass timeout=600: the plugin must be installed. -->
+  <test_depend>python3-pytest-timeout</test_depend>
+  <!-- Not declared on purpose (pip-only, no rosdep key in ros/rosdistro rosdep/*.yaml;
+       requirements.txt pins them):
+       * skfuzzy (PyPI `scikit-fuzzy`): test_fuzzy_cores.py checks the membership functions
+         against it.
+       * balancebot_tuner: test_classical_lqr.py, test_classical_pid.py and
+         test_fuzzy_controllers.py run episodes with
+         its runner; it depends on this package, so a test_depend would make a cycle (colcon
+         orders by test dependencies too). Run them in a workspace with the tuner built. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -22,8 +22,17 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- tune.py's progress bar (imported unless the no-progress flag is given). -->
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- Not declared on purpose: distributed / dask (PyPI, executors.py, only for
+       `executor: dask`): no rosdep key in ros/rosdistro rosdep/*.yaml; pip-only
+       (requirements.txt pins them). The default process executor needs neither. -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- pyproject.toml's pytest addopts pass timeout=600: the plugin must be installed. -->
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- Not declared on purpose:
+       * balancebot_bringup: test_tuner_node_graph.py / test_tuner_node_settings.py run the tuner
+         in its graph; it depends on this package, so a test_depend would make a cycle. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -43,6 +43,7 @@ import time
 import tty
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -69,6 +70,14 @@ class LinkFaults:
     bit_flip_per_byte: float = 0.0
     drop_per_byte: float = 0.0
     garbage_per_frame: float = 0.0  # probability of a burst of 1..16 random bytes before a frame
+
+    def __post_init__(self) -> None:
+        """Each rate is a probability in [0, 1]."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
+                msg = f'link fault {f.name} must be a probability in [0, 1], got {value!r}'
+                raise SimBoardError(msg)
 
 
 @dataclass
@@ -548,14 +557,15 @@ class SimBoard:
             self.fall_k = self.k
         return sample
 
-    def trajectory(self):
-        """The episode so far as a balancebot_tuner Trajectory (true states, board torques).
+    def episode_log(self) -> dict[str, Any]:
+        """The episode so far as the keyword arguments of ``balancebot_tuner.episode.Trajectory``.
 
-        ``torque_cmd_nm`` is the motor torque the received PWM produced (the host's torque command
-        after the motor map and the board's failsafes); ``estimate`` is not known here (NaN).
+        True states (m, m/s, rad, rad/s) per sample, ``t_s`` in s; ``torque_cmd_nm`` is the motor
+        torque (N·m) the received PWM produced (the host's torque command after the motor map and
+        the board's failsafes); ``estimate`` and ``controller_time_us`` are not known here (NaN).
+        Plain arrays, so the driver package needs nothing above ``balancebot_control``; the HIL
+        runner (``balancebot_bringup.hil``) builds the Trajectory from them.
         """
-        from balancebot_tuner.episode import Trajectory
-
         with self._lock:
             n_cmd = len(self.torque_log)
             states = np.array(self.state_log[:n_cmd + 1])
@@ -569,14 +579,14 @@ class SimBoard:
         u_cmd[:m], u_app[:m] = torque[:m], applied[:m]
         if fallen:
             u_cmd[-1] = u_app[-1] = 0.0  # the fall row carries no command
-        return Trajectory(
-            scenario=self.scenario, controller_name='hil', seed=int(self.scenario.seed),
-            t_s=np.arange(rows) * self.ts, state=states[:rows],
-            estimate=np.full((rows, 4), np.nan),
-            torque_cmd_nm=u_cmd, torque_applied_nm=u_app, fallen=fallen,
-            fall_time_s=None if not fallen else self.fall_k * self.ts,
-            controller_time_us=np.full(rows, np.nan),
-            final_state=states[-1] if len(states) else np.zeros(4))
+        return {
+            'scenario': self.scenario, 'controller_name': 'hil', 'seed': int(self.scenario.seed),
+            't_s': np.arange(rows) * self.ts, 'state': states[:rows],
+            'estimate': np.full((rows, 4), np.nan),
+            'torque_cmd_nm': u_cmd, 'torque_applied_nm': u_app, 'fallen': fallen,
+            'fall_time_s': None if not fallen else self.fall_k * self.ts,
+            'controller_time_us': np.full(rows, np.nan),
+            'final_state': states[-1] if len(states) else np.zeros(4)}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,12 +10,13 @@ mode the same episode is also run by the core runner (balancebot_tuner.episode.r
 largest state difference is reported: the graph must reproduce it.
 
 Controller fallbacks are stated in the report: ``mjaya-dflc`` without a tuned learning-rate file
-runs the DFLC default rates; if a fuzzy graph cannot run, LQR runs instead.
+runs the DFLC default rates; if a fuzzy graph cannot run, LQR runs instead. Bad arguments (an
+unknown scenario, a negative timeout, an unwritable ``--out``) are checked before any graph
+starts: one line on stderr, exit code 2; a failed case: exit code 1.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import sys
@@ -27,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from balancebot_bringup.graph import CONTROLLERS, MODES, config_from_settings
+from balancebot_node_helpers import cli
 
 
 def _core_difference(traj: Any, controller: str) -> dict[str, Any]:
@@ -85,12 +87,24 @@ def run_case(controller: str, scenario: str, mode: str, out: Path, *, seed: int 
     }
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the demo (exit 1 when a case failed)."""
-    from balancebot_bringup.graph import graph_note
-    from balancebot_bringup.report import write_report
+def _check_arguments(args: Any) -> None:
+    """Every scenario loads, the graph settings hold, ``--timeout`` > 0 (before any run)."""
+    from balancebot_sim.scenario import load_scenario
 
-    ap = argparse.ArgumentParser(description='Multi-process graph demo: bags + report.')
+    if not args.timeout > 0.0:
+        msg = f'--timeout must be > 0 s, got {args.timeout!r}'
+        raise cli.CliError(msg)
+    for scenario in args.scenarios:
+        load_scenario(scenario)
+        config_from_settings(controller=args.controller, scenario=scenario, mode=args.mode,
+                             seed=args.seed, source='sim')
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the demo (exit 1 when a case failed, 2 on a bad argument)."""
+    from balancebot_bringup.runners import cli_errors
+
+    ap = cli.ArgumentParser(prog='demo', description='Multi-process graph demo: bags + report.')
     ap.add_argument('--controller', choices=CONTROLLERS, default='mjaya-dflc')
     ap.add_argument('--scenarios', nargs='+', default=['case1', 'case2'])
     ap.add_argument('--mode', choices=MODES, default='lockstep')
@@ -99,8 +113,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--timeout', type=float, default=600.0, help='per case, s')
     ap.add_argument('--out', default='results/demo')
     args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+
+    def body() -> int:
+        _check_arguments(args)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        return _run(args, out)
+
+    return cli.run_cli('demo', body, cli_errors())
+
+
+def _run(args: Any, out: Path) -> int:
+    """The demo proper (arguments checked): every case, the report and the summary."""
+    from balancebot_bringup.graph import graph_note
+    from balancebot_bringup.report import write_report
+
     controller = args.controller
     notes = []
     note = graph_note(config_from_settings(controller=controller, source='sim'))

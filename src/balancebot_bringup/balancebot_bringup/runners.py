@@ -47,11 +47,13 @@ from balancebot_bringup.graph import (
     MODES,
     SOURCES,
     GraphConfig,
+    GraphError,
     NodeSpec,
     build_graph,
     config_from_settings,
     graph_note,
 )
+from balancebot_node_helpers import cli
 
 SOURCE_NODES = ('plant', 'serial_bridge')
 RESET_NODES = ('imu_filter', 'tilt_dflc', 'wheel_dflc', 'fusion', 'classical')
@@ -410,7 +412,8 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
 
 def build_parser() -> argparse.ArgumentParser:
     """CLI of ``run_graph`` / ``python -m balancebot_bringup.runners``."""
-    ap = argparse.ArgumentParser(description='Run the balancebot graph (one episode).')
+    ap = cli.ArgumentParser(prog='run_graph',
+                            description='Run the balancebot graph (one episode).')
     ap.add_argument('--runner', choices=('one', 'multi'), default='multi',
                     help='one process (one executor) or one process per node')
     ap.add_argument('--executor', choices=EXECUTORS, default=None,
@@ -418,7 +421,8 @@ def build_parser() -> argparse.ArgumentParser:
                          'every process; default: $BALANCEBOT_EXECUTOR, else events')
     ap.add_argument('--controller', choices=CONTROLLERS, default=None)
     ap.add_argument('--scenario', default=None, help='scenario name or YAML path')
-    ap.add_argument('--mode', choices=MODES, default=None)
+    ap.add_argument('--mode', choices=MODES, default=None,
+                    help="default: bringup.yaml's (realtime with --source serial)")
     ap.add_argument('--source', choices=SOURCES, default=None)
     ap.add_argument('--seed', type=int, default=None)
     ap.add_argument('--port', default=None, help='serial port (source serial)')
@@ -430,23 +434,42 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def cli_mode(mode: str | None, source: str | None) -> str | None:
+    """``--mode`` as given; without it the serial source runs ``realtime`` (its only mode)."""
+    return 'realtime' if mode is None and source == 'serial' else mode
+
+
+def cli_errors() -> tuple[type[BaseException], ...]:
+    """Error classes the bringup CLIs report as one line + exit code 2 (bad input, no start)."""
+    from balancebot_control.interfaces import ControllerError
+    from balancebot_sim.scenario import ScenarioError
+
+    return GraphError, RunnerError, ScenarioError, ControllerError
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``run_graph``: exit 0 when the episode finished cleanly, 1 otherwise."""
+    """``run_graph``: exit 0 when the episode finished cleanly, 1 otherwise; 2 on an error."""
     args = build_parser().parse_args(argv)
-    config = config_from_settings(controller=args.controller, scenario=args.scenario,
-                                  mode=args.mode, source=args.source, seed=args.seed,
-                                  port=args.port)
-    try:
+    mode = cli_mode(args.mode, args.source)
+
+    def body() -> int:
+        config = config_from_settings(controller=args.controller, scenario=args.scenario,
+                                      mode=mode, source=args.source, seed=args.seed,
+                                      port=args.port)
         result = run_graph(config, runner=args.runner, executor=args.executor, bag=args.record,
                            timeout_s=args.timeout, log_dir=args.log_dir,
                            duration_s=args.duration)
-    except RunnerError as exc:
-        print(f'run_graph: {exc}', file=sys.stderr)
-        return 1
+        return _exit_code(config, result, args.duration)
+
+    return cli.run_cli('run_graph', body, cli_errors())
+
+
+def _exit_code(config: GraphConfig, result: dict[str, Any], duration_s: float | None) -> int:
+    """Print the result; 0 when every node stopped cleanly and a sim episode ended, else 1."""
     print(json.dumps(result, indent=2, default=str))
     bad = [n for n, c in result['returncodes'].items() if c not in (0, -signal.SIGINT)]
     state = result['status'].get('state')
-    if bad or (config.source == 'sim' and args.duration is None
+    if bad or (config.source == 'sim' and duration_s is None
                and state not in ('finished', 'fallen')):
         return 1
     return 0

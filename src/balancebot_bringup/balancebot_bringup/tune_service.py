@@ -40,7 +40,13 @@ from balancebot_bringup.graph import (
     load_package_parameters,
     tuner_graph_config,
 )
-from balancebot_bringup.runners import MultiProcessRunner, RunnerError, wait_for_nodes
+from balancebot_bringup.runners import (
+    MultiProcessRunner,
+    RunnerError,
+    cli_errors,
+    wait_for_nodes,
+)
+from balancebot_node_helpers import cli
 
 TERMINAL = ('finished', 'failed', 'cancelled')
 LATCHED_DEPTH = 1
@@ -239,14 +245,14 @@ def _parse_sets(items: Sequence[str]) -> dict[str, Any]:
         key, sep, value = item.partition('=')
         if not sep or not key:
             msg = f'--set: expected NAME=VALUE, got {item!r}'
-            raise RunnerError(msg)
+            raise cli.CliError(msg)
         out[key.strip()] = yaml.safe_load(value)
     return out
 
 
 def build_parser() -> argparse.ArgumentParser:
     """CLI of ``python -m balancebot_bringup.tune_service``."""
-    ap = argparse.ArgumentParser(description=__doc__,
+    ap = cli.ArgumentParser(prog='tune_service', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--population', type=int, default=4, help='P')
     ap.add_argument('--iterations', type=int, default=3, help='K')
@@ -268,10 +274,32 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _check_arguments(args: Any) -> None:
+    """The tuning settings, the scenario and the timeout hold (before any node starts)."""
+    from balancebot_sim.scenario import load_scenario
+    from balancebot_tuner.graph_evaluation import TuneSettings
+
+    if not args.timeout > 0.0:
+        msg = f'--timeout must be > 0 s, got {args.timeout!r}'
+        raise cli.CliError(msg)
+    if (args.set or args.cancel) and not args.attach:
+        msg = '--set and --cancel need --attach (a running tuner)'
+        raise cli.CliError(msg)
+    if not args.attach:
+        TuneSettings(population=args.population, iterations=args.iterations,
+                     seeds=tuple(args.seeds), optimizer_seed=args.optimizer_seed,
+                     scenario=args.scenario, duration_s=args.duration).check()
+        load_scenario(args.scenario)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run; print one JSON object; 0 when the tuning run finished."""
+    """Run; print one JSON object; 0 when the tuning run finished, 2 on an error."""
+    from balancebot_tuner.graph_evaluation import TuneSettingsError
+
     args = build_parser().parse_args(argv)
-    try:
+
+    def body() -> int:
+        _check_arguments(args)
         if args.attach:
             status = attach(_parse_sets(args.set), cancel=args.cancel, timeout_s=args.timeout)
         else:
@@ -280,9 +308,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 scenario=args.scenario, duration_s=args.duration, out=args.out,
                 fresh=args.fresh, optimizer_seed=args.optimizer_seed, timeout_s=args.timeout,
                 log_dir=args.log_dir)
-    except RunnerError as exc:
-        print(f'tune_service: {exc}', file=sys.stderr)
-        return 1
+        return _print_result(args, status)
+
+    return cli.run_cli('tune_service', body, (TuneSettingsError, *cli_errors()))
+
+
+def _print_result(args: Any, status: dict[str, Any]) -> int:
+    """Print the run's JSON summary; 0 when it ended as asked (finished, or cancelled)."""
     summary = status.get('summary') or {}
     out = {
         'j_best': summary.get('j_best', status.get('best_j')),

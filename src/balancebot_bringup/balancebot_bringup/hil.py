@@ -1,12 +1,13 @@
 """Hardware-in-the-loop without hardware: the graph with serial_bridge against a simulated board.
 
-``python -m balancebot_bridge.hil --scenario case1`` (``make hil SCENARIO=case1``):
+``hil --scenario case1`` (``ros2 run balancebot_bringup hil``, ``python -m
+balancebot_bringup.hil``, ``make hil SCENARIO=case1``):
 
 1. starts :class:`balancebot_bridge.sim_board.SimBoard` (the plant core behind the serial
    protocol) on a pseudo-terminal, in ``--mode lockstep`` (default: each step waits for the
    graph's answer, the board time is the graph's /clock, results independent of the CPU load) or
    ``--mode realtime`` (100 Hz on the wall clock, as the robot; late answers hold the PWM),
-2. starts the node graph of ``balancebot_bringup.graph`` with ``source: serial`` and the pty as
+2. starts the node graph of :mod:`balancebot_bringup.graph` with ``source: serial`` and the pty as
    ``port`` through its multi-process runner (one process per node, as on the robot),
 3. runs one episode: the board holds the robot at its initial state until the graph answers
    (``RELEASE_AFTER_ANSWERS`` samples) and the bridge's /diagnostics shows its endpoints matched
@@ -23,7 +24,10 @@
    status and frame rate of the last snapshot while the board streamed as ``*_during_episode``) and
    ``board`` (what the simulated board counted and injected).
 
-Options inject link faults (``--flip``, ``--drop``, ``--garbage``) to watch the loop cope.
+Options inject link faults (``--flip``, ``--drop``, ``--garbage``) to watch the loop cope. It
+lives in bringup (it drives the graph, the runners and the tuner's metrics); the driver package
+``balancebot_bridge`` provides only the simulated board. Errors (a bad scenario, a graph that does
+not start or complete): one line on stderr, exit code 2; a fall: exit code 1.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ import time
 from typing import Any
 
 from balancebot_bridge.sim_board import LinkFaults, SimBoard
+
+from balancebot_node_helpers import cli
 
 PROG = 'hil'
 RELEASE_AFTER_ANSWERS = 20    # samples the graph answered before the controllers are reset
@@ -162,9 +168,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
 
     import numpy as np
     import rclpy
-    from balancebot_bringup.graph import GraphConfig, build_graph, graph_note
-    from balancebot_bringup.runners import MultiProcessRunner, OneProcessRunner, wait_for_nodes
     from balancebot_sim.scenario import load_scenario
+    from balancebot_tuner.episode import Trajectory
     from balancebot_tuner.metrics import (
         DEFAULT_BAND_DEG,
         DEFAULT_HOLD_S,
@@ -173,13 +178,23 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         episode_metrics,
     )
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+
+    from balancebot_bringup.graph import CONTROLLERS, GraphConfig, build_graph, graph_note
+    from balancebot_bringup.runners import (
+        MultiProcessRunner,
+        OneProcessRunner,
+        make_executor,
+        wait_for_nodes,
+    )
 
     scenario = load_scenario(scenario_name, scenario_overrides)
     if seed is not None and seed >= 0:
         scenario = dataclasses.replace(scenario, seed=int(seed))
     if mode not in ('realtime', 'lockstep'):
         msg = f'hil mode must be realtime or lockstep, got {mode!r}'
+        raise HilError(msg)
+    if controller not in CONTROLLERS:   # before the board opens its pty
+        msg = f'hil controller must be one of {CONTROLLERS}, got {controller!r}'
         raise HilError(msg)
     board = SimBoard(scenario, mode=mode, tx_faults=tx_faults, rx_faults=rx_faults,
                      rng=np.random.default_rng(fault_seed), lockstep_timeout_s=lockstep_timeout_s,
@@ -205,7 +220,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     specs = build_graph(config)
     context = Context()
     rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context)   # $BALANCEBOT_EXECUTOR (events by default)
     monitor, latest = _diagnostics_listener(context)
     executor.add_node(monitor)
     graph: Any = (OneProcessRunner(specs) if runner == 'one'
@@ -260,7 +275,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         msg = (f'episode incomplete after {timeout_s} s: {board.k} of {board.max_steps} '
                'periods')
         raise HilError(msg)
-    traj = board.trajectory()
+    traj = Trajectory(**board.episode_log())
     metrics = episode_metrics(traj, band_deg=DEFAULT_BAND_DEG, hold_s=DEFAULT_HOLD_S)
     agg = aggregate([metrics])
     out: dict[str, Any] = {
@@ -306,8 +321,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """CLI of ``python -m balancebot_bridge.hil``."""
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    """CLI of ``hil`` / ``python -m balancebot_bringup.hil``."""
+    ap = cli.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument('--scenario', default='case1')
     ap.add_argument('--controller', default='mjaya-dflc')
     ap.add_argument('--seed', type=int, default=None)
@@ -326,18 +341,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one HIL episode and print the JSON result (exit 1 on failure or a fall)."""
+    """Run one HIL episode and print the JSON result (exit 1 on a fall, 2 on an error)."""
+    from balancebot_bridge.sim_board import SimBoardError
+
+    from balancebot_bringup.runners import cli_errors
+
     args = build_parser().parse_args(argv)
-    faults = LinkFaults(args.flip, args.drop, args.garbage)
-    try:
+
+    def body() -> int:
+        if not args.timeout > 0.0:
+            msg = f'--timeout must be > 0 s, got {args.timeout!r}'
+            raise cli.CliError(msg)
+        faults = LinkFaults(args.flip, args.drop, args.garbage)
         result = run_hil(args.scenario, args.controller, args.seed, runner=args.runner,
                          tx_faults=faults, rx_faults=faults, timeout_s=args.timeout,
                          log_dir=args.log_dir, mode=args.mode)
-    except Exception as exc:
-        print(f'{PROG}: error: {exc}', file=sys.stderr)
-        return 1
-    print(json.dumps(result, indent=2, default=str))
-    return 1 if result['fell'] else 0
+        print(json.dumps(result, indent=2, default=str))
+        return 1 if result['fell'] else 0
+
+    return cli.run_cli(PROG, body, (HilError, SimBoardError, *cli_errors()))
 
 
 if __name__ == '__main__':

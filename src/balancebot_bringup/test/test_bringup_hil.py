@@ -12,9 +12,9 @@ import json
 import pytest
 
 pytest.importorskip('rclpy')
-pytest.importorskip('balancebot_bringup.runners')
 
-from balancebot_bridge.hil import run_hil
+from balancebot_bridge.sim_board import LinkFaults
+from balancebot_bringup.hil import run_hil
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -64,9 +64,44 @@ class _Graph:
     ({'imu_subscribers': 'x', 'joint_state_subscribers': '2', 'command_publishers': '1'}, False),
 ])
 def test_release_waits_for_the_bridge_to_match_every_endpoint_on_the_graph(diagnostics, released):
-    from balancebot_bridge.hil import _bridge_matched
+    from balancebot_bringup.hil import _bridge_matched
 
     graph = _Graph({'imu/data_raw': 1, 'joint_states': 2}, {'wheel_torque_cmd': 1})
     assert _bridge_matched(graph, diagnostics) is released
     # Nothing on the graph yet (the monitor has not discovered the nodes): never matched.
     assert not _bridge_matched(_Graph({}, {}), diagnostics)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('seed', [0, 1])
+def test_corrupted_link_keeps_balancing(seed: int) -> None:
+    """The graph (one process per node, LQR) balances case1 while the pty corrupts bytes.
+
+    Lockstep board (a lost frame or command: the previous PWM is held for that period after
+    100 ms of waiting), so that the outcome depends on the link faults, not on the CPU load of
+    this shared machine (real-time figures: docs/serial-protocol.md).
+    """
+    # Per 38-byte sensor frame: 3.8 % hit by a bit flip, 1.9 % lose a byte, 2 % get a garbage
+    # burst glued in front (which also costs that frame): ~8 % of the frames, both directions.
+    faults = LinkFaults(bit_flip_per_byte=1e-3, drop_per_byte=5e-4, garbage_per_frame=0.02)
+    result = run_hil('case1', 'lqr', seed, tx_faults=faults, rx_faults=faults,
+                     fault_seed=100 + seed, timeout_s=200.0, mode='lockstep',
+                     lockstep_timeout_s=0.1)
+    link, board = result['link'], result['board']
+    inj = board['injected']
+    print(f'seed {seed}: injected board->host {inj["corrupted_frames_tx"]} frames + '
+          f'{inj["garbage_bursts_tx"]} garbage bursts, host->board {inj["corrupted_frames_rx"]} '
+          f'frames; bridge rejected {link["rejected_frames"]} (crc {link["crc_errors"]}), '
+          f'dropped seq {link["dropped_seq"]}; board rejected {board["rx_rejected_frames"]}; '
+          f'late commands {board["late_commands"]}; fell {result["fell"]}, tilt rmse '
+          f'{result["tilt_rmse_deg"]["mean"]:.2f} deg, peak after the impulse '
+          f'{result["peak_after_impulse_deg"]["mean"]:.2f} deg')
+    assert result['fell'] == 0  # still balancing: no fall over the episode, impulse included
+    assert inj['corrupted_frames_tx'] > 20 and inj['corrupted_frames_rx'] > 5
+    assert link['rejected_frames'] > 0 and link['crc_errors'] > 0
+    assert board['rx_rejected_frames'] > 0
+    # Every corrupted frame is rejected and shows as a seq gap; a garbage burst glued in front
+    # of a frame, or a hit delimiter (two frames merge), costs at most one more frame. Nothing
+    # corrupted was published (decoder CRC).
+    assert inj['corrupted_frames_tx'] - 2 <= link['dropped_seq'] <= (
+        inj['corrupted_frames_tx'] + inj['garbage_bursts_tx'] + inj['delimiters_hit_tx'])
