@@ -111,8 +111,8 @@ def code_fingerprint() -> str:
                 continue  # ROS adapters do not change J
             digest.update(f'{package}/{path.name}'.encode())
             digest.update(path.read_bytes())
-    here = Path(__file__).resolve().parent  # episode.py and objective.py live beside us
-    for name in ('episode.py', 'objective.py'):
+    here = Path(__file__).resolve().parent  # the runners and objective.py live beside us
+    for name in ('episode.py', 'batch_episode.py', 'objective.py'):
         digest.update(name.encode())
         digest.update((here / name).read_bytes())
     return digest.hexdigest()[:12]

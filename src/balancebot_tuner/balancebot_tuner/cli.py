@@ -184,8 +184,9 @@ def user_errors() -> tuple[type[BaseException], ...]:
                                          EstimationError, OSError]
     try:
         from balancebot_tuner.episode import EpisodeError
+        from balancebot_tuner.executors import ExecutorError
         from balancebot_tuner.metrics import MetricsError
-        errors += [EpisodeError, MetricsError]
+        errors += [EpisodeError, ExecutorError, MetricsError]
     except ImportError:  # pragma: no cover - only if the runner itself is broken
         pass
     return tuple(errors)

@@ -6,24 +6,33 @@ runs every controller (default: dflc, t1fnn, fcmac, lqr, pid, and mjaya-dflc whe
 episode runner, computes :func:`balancebot_tuner.metrics.episode_metrics`, aggregates them (mean,
 std, worst over seeds), measures the compute time per control step of every controller in this
 one process, and writes ``comparison.json``, ``comparison.md`` and the figures (Figs 6-9 / 11-14
-style, one seed, all controllers overlaid, plus the DFLC learning parameters).
+style, one seed, all controllers overlaid, plus the DFLC learning parameters). ``--engine``,
+``--executor``, ``--scheduler`` (balancebot_tuner.executors) choose how the episodes run; the
+tables do not depend on them.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from balancebot_tuner.executors import (
+    add_executor_arguments,
+    cluster_workers,
+    map_episodes,
+    open_executor,
+)
 from balancebot_tuner.metrics import DEFAULT_BAND_DEG, DEFAULT_HOLD_S
 
 #: Paper Table 3 (RMSE, compute time) and Table 4 (settling, overshoot, peak after impulse).
@@ -80,18 +89,14 @@ def _scenario(name: str, duration_s: float | None) -> Any:
     return load_scenario(name, None if duration_s is None else {'duration_s': duration_s})
 
 
-def _run_one(job: tuple[str, str, int, float | None]) -> dict[str, Any]:
-    """Worker: one episode -> metrics dict (+ compute time, us/step)."""
-    from balancebot_tuner.episode import run_episode
+def _episode_row(traj: Any) -> dict[str, Any]:
+    """Worker side: metrics dict (+ compute time, us/step, None with the batch engine)."""
     from balancebot_tuner.metrics import episode_metrics
 
-    controller, scenario_name, seed, duration = job
-    traj = run_episode(_scenario(scenario_name, duration), controller, seed=seed)
     metrics = episode_metrics(traj)
     us = traj.controller_time_us[np.isfinite(traj.controller_time_us)]
     metrics['compute_us_per_step'] = float(np.mean(us)) if us.size else None
-    return {'controller': controller, 'scenario': scenario_name, 'seed': seed,
-            'metrics': metrics}
+    return metrics
 
 
 def timing_pass(controllers: Sequence[str], scenario_name: str, seed: int,
@@ -299,8 +304,14 @@ def minimum_impulse_peak_deg(scenario: Any, pulse: Any) -> float:
 
 def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int, out: Path, *,
                 workers: int = 2, plot_seed: int = 0, duration: float | None = None,
-                command: str = '') -> dict[str, Any]:
-    """Run everything, write comparison.json/.md and figures into ``out``; return the result."""
+                command: str = '', engine: str = 'batch',
+                executor: Executor | None = None) -> dict[str, Any]:
+    """Run everything, write comparison.json/.md and figures into ``out``; return the result.
+
+    ``engine`` / ``executor`` (balancebot_tuner.executors): how the episodes run; None builds a
+    process pool of ``workers`` (none with 1). The compute times come from the timing pass.
+    """
+    from balancebot_tuner.batch_episode import EpisodeJob
     from balancebot_tuner.metrics import aggregate
     from balancebot_tuner.plots import plot_learning, plot_overlay
 
@@ -317,15 +328,16 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
             ctl = make_controller(c, _scenario(sc, duration))
         descriptions[c] = getattr(ctl, 'description', '')
     t0 = time.perf_counter()
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            rows = list(pool.map(_run_one, jobs, chunksize=max(1, seeds // 4)))
-    else:
-        rows = [_run_one(j) for j in jobs]
+    episode_jobs = [EpisodeJob(_scenario(s, duration), c, seed) for c, s, seed, _ in jobs]
+    with contextlib.ExitStack() as stack:
+        if executor is None:
+            executor = stack.enter_context(open_executor('process', workers))
+        rows = map_episodes(episode_jobs, _episode_row, engine=engine, executor=executor,
+                            workers=workers)
     wall = time.perf_counter() - t0
     per_episode: dict[str, dict[str, list]] = {s: {c: [] for c in controllers} for s in scenarios}
-    for row in rows:
-        per_episode[row['scenario']][row['controller']].append(row['metrics'])
+    for (c, s, _seed, _), metrics in zip(jobs, rows, strict=True):
+        per_episode[s][c].append(metrics)
     agg = {s: {c: aggregate(per_episode[s][c]) for c in controllers} for s in scenarios}
 
     figures: list[str] = []
@@ -348,6 +360,7 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
         'command': command, 'controllers': list(controllers), 'scenarios': list(scenarios),
         'seeds': seeds, 'plot_seed': plot_seed, 'timing_scenario': scenarios[0],
         'duration_override_s': duration, 'wall_time_s': wall, 'workers': workers,
+        'engine': engine,
         'aggregate': agg, 'episodes': per_episode, 'compute_us': compute_us,
         'paper': PAPER, 'paper_row': PAPER_ROW, 'descriptions': descriptions,
         'figures': figures,
@@ -367,6 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--seeds', type=int, default=20, help='seeds 0..S-1 per scenario')
     p.add_argument('--out', type=Path, default=Path('results/comparison'))
     p.add_argument('--workers', type=int, default=min(2, os.cpu_count() or 1))
+    add_executor_arguments(p, workers=False)
     p.add_argument('--plot-seed', type=int, default=0)
     p.add_argument('--duration', type=float, default=None,
                    help="override the scenarios' duration_s (tests)")
@@ -387,9 +401,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = 'python -m balancebot_tuner.compare ' + ' '.join(
         sys.argv[1:] if argv is None else list(argv))
     try:
-        result = run_compare(controllers, args.scenarios, args.seeds, args.out,
-                             workers=args.workers, plot_seed=args.plot_seed,
-                             duration=args.duration, command=command)
+        with open_executor(args.executor, args.workers, args.scheduler) as executor:
+            result = run_compare(controllers, args.scenarios, args.seeds, args.out,
+                                 workers=cluster_workers(executor, args.workers),
+                                 plot_seed=args.plot_seed, duration=args.duration,
+                                 command=command, engine=args.engine, executor=executor)
     except (CompareError, ValueError) as exc:
         print(f'compare: {exc}', file=sys.stderr)
         return 2

@@ -14,21 +14,33 @@ Usage::
 
 Without ``--json`` a readable table. Errors (unknown controller or scenario, bad option) print
 ``evaluate: error: ...`` and exit with code 2. Metric definitions: docs/metrics.md.
+
+``--mismatch KEY=VALUE`` (repeatable, the dotted keys of ``--set`` under ``plant``, ``actuator``,
+``sensors`` and ``noise``) changes only the simulated plant: the controller and the estimator are
+built from the un-perturbed scenario (design model vs true plant, balancebot_tuner.episode).
+``--engine batch|scalar`` and ``--executor process|dask`` / ``--workers`` / ``--scheduler``
+choose how the episodes run (balancebot_tuner.executors; identical metrics). The per-step
+compute time is always measured on scalar episodes in this process (with the batch engine on
+one extra episode, the first seed): it is the figure compared with the paper.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Executor
 from typing import Any
 
 import numpy as np
 
 from balancebot_tuner import cli
+from balancebot_tuner.batch_episode import EpisodeJob
 from balancebot_tuner.episode import run_episode
+from balancebot_tuner.executors import add_executor_arguments, map_episodes, open_executor
 from balancebot_tuner.metrics import (
     DEFAULT_BAND_DEG,
     DEFAULT_HOLD_S,
@@ -38,28 +50,60 @@ from balancebot_tuner.metrics import (
 )
 
 PROG = 'evaluate'
+MISMATCH_BLOCKS = ('plant', 'actuator', 'sensors', 'noise')
+
+
+def mismatch_scenario(scenario: Any, mismatch: Mapping[str, Any] | None) -> Any:
+    """The true plant: ``scenario`` with the ``mismatch`` overrides (plant/actuator/sensors/noise).
+
+    Any other key raises :class:`~balancebot_tuner.cli.CliError` naming it.
+    """
+    if not mismatch:
+        return scenario
+    from balancebot_sim.scenario import apply_overrides
+
+    for key in mismatch:
+        if str(key).split('.')[0] not in MISMATCH_BLOCKS:
+            msg = (f'--mismatch {key!r}: only keys under {", ".join(MISMATCH_BLOCKS)} describe '
+                   'the true plant (use --set to change the scenario itself)')
+            raise cli.CliError(msg)
+    return apply_overrides(scenario, dict(mismatch))
+
+
+def _episode_summary(band_deg: float, hold_s: float, traj: Any) -> tuple[dict[str, Any], Any]:
+    """Worker side: metrics and finite compute times of one trajectory."""
+    m = episode_metrics(traj, band_deg=band_deg, hold_s=hold_s)
+    return m, traj.controller_time_us[np.isfinite(traj.controller_time_us)]
 
 
 def evaluate(controller: str, scenario: Any, seeds: Sequence[int],
              options: Mapping[str, Any] | None = None, *, band_deg: float = DEFAULT_BAND_DEG,
              hold_s: float = DEFAULT_HOLD_S,
-             estimator_options: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Run ``controller`` on ``scenario`` for each seed; the JSON-ready summary (module doc)."""
+             estimator_options: Mapping[str, Any] | None = None,
+             mismatch: Mapping[str, Any] | None = None, engine: str = 'batch',
+             executor: Executor | None = None, workers: int = 1) -> dict[str, Any]:
+    """Run ``controller`` on ``scenario`` for each seed; the JSON-ready summary (module doc).
+
+    ``mismatch``: overrides of the TRUE plant only (:func:`mismatch_scenario`); ``engine``,
+    ``executor``, ``workers``: how the episodes run (balancebot_tuner.executors).
+    """
     opts = dict(options or {})
+    est_opts = dict(estimator_options or {})
     cli.build_controller(controller, scenario, opts)  # fail early with a clear message
-    per_episode = []
-    times: list[np.ndarray] = []
-    fall_seeds = []
+    plant = mismatch_scenario(scenario, mismatch)
+    jobs = [EpisodeJob(scenario, controller, int(seed), opts,
+                       None if plant is scenario else plant, est_opts) for seed in seeds]
     t0 = time.perf_counter()
-    for seed in seeds:
-        traj = run_episode(scenario, controller, seed=seed, controller_options=opts,
-                           estimator_options=dict(estimator_options or {}))
-        m = episode_metrics(traj, band_deg=band_deg, hold_s=hold_s)
-        per_episode.append(m)
-        if m['fell']:
-            fall_seeds.append(int(seed))
-        times.append(traj.controller_time_us[np.isfinite(traj.controller_time_us)])
+    rows = map_episodes(jobs, functools.partial(_episode_summary, band_deg, hold_s),
+                        engine=engine, executor=executor, workers=workers)
     wall = time.perf_counter() - t0
+    per_episode = [m for m, _ in rows]
+    fall_seeds = [int(seed) for seed, m in zip(seeds, per_episode, strict=True) if m['fell']]
+    times = [t for _, t in rows if t.size]
+    if not times and seeds:
+        timing = run_episode(scenario, controller, int(seeds[0]), opts, est_opts,
+                             plant_scenario=None if plant is scenario else plant)
+        times = [timing.controller_time_us[np.isfinite(timing.controller_time_us)]]
     agg = aggregate(per_episode)
     all_times = np.concatenate(times) if times else np.zeros(0)
     out: dict[str, Any] = {
@@ -72,6 +116,8 @@ def evaluate(controller: str, scenario: Any, seeds: Sequence[int],
         'band_deg': float(band_deg),
         'hold_s': float(hold_s),
         'options': opts,
+        'mismatch': dict(mismatch or {}),
+        'engine': engine,
     }
     for key in METRIC_NAMES:
         out[key] = agg[key]
@@ -86,7 +132,8 @@ def format_summary(result: Mapping[str, Any]) -> str:
     head = (f"controller {result['controller']}  scenario {result['scenario']}  "
             f"seeds {result['seeds']}  fell {result['fell']}"
             + (f" (seeds {result['fall_seeds']})" if result['fall_seeds'] else '')
-            + f"  band {result['band_deg']:g} deg")
+            + f"  band {result['band_deg']:g} deg"
+            + (f"  mismatch {result['mismatch']}" if result.get('mismatch') else ''))
     rows = []
     for key in METRIC_NAMES:
         m = result[key]
@@ -113,6 +160,11 @@ def build_parser() -> argparse.ArgumentParser:
                         f'(default: {DEFAULT_HOLD_S:g})')
     parser.add_argument('--estimator', dest='estimator_options', action='append', default=[],
                         metavar='KEY=VALUE', help='state estimator option (repeatable)')
+    parser.add_argument('--mismatch', action='append', default=[], metavar='KEY=VALUE',
+                        help='true-plant override (dotted key under plant/actuator/sensors/'
+                        'noise, e.g. plant.body_mass_kg=0.36); the controller keeps the '
+                        'design scenario (repeatable)')
+    add_executor_arguments(parser, default_workers=1)
     cli.add_output_arguments(parser)
     return parser
 
@@ -134,8 +186,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         seeds = cli.seed_list(args.seeds, args.seed_start, scenario.seed)
         options = cli.parse_options(args.options, 'controller option')
         est = cli.parse_options(args.estimator_options, 'estimator option')
-        result = evaluate(args.controller, scenario, seeds, options, band_deg=args.band_deg,
-                          hold_s=args.hold_s, estimator_options=est)
+        mismatch = cli.parse_options(args.mismatch, 'mismatch')
+        with open_executor(args.executor, args.workers, args.scheduler) as executor:
+            result = evaluate(args.controller, scenario, seeds, options, band_deg=args.band_deg,
+                              hold_s=args.hold_s, estimator_options=est, mismatch=mismatch,
+                              engine=args.engine, executor=executor,
+                              workers=args.workers or 1)
         print(cli.dump_json(result) if args.json else format_summary(result))
         return 0
 

@@ -8,8 +8,14 @@ placed by index and averaged in a fixed order). The default executor is a
 ``dask.distributed.Client(...).get_executor()``.
 
 Episodes are grouped into chunks (one task per chunk) so that pickling and scheduling cost little
-next to the episode itself. Finished episodes can be reported through ``on_result`` (the tune CLI
-journals them to disk) and looked up in ``cache`` (resume without re-running them).
+next to the episode itself. With ``engine='batch'`` (default with the default runner) a chunk runs
+as one :func:`balancebot_tuner.batch_episode.run_batch` call (its episodes stepped together as
+arrays; the same J to 1e-9 as ``engine='scalar'``, tested). ``plant_scenarios`` (one per
+scenario) makes the simulated plant differ from the design scenario the controller is built
+from (model mismatch, episode.py).
+
+Finished episodes can be reported through ``on_result`` (the tune CLI journals them to disk)
+and looked up in ``cache`` (resume without re-running them).
 """
 
 from __future__ import annotations
@@ -25,7 +31,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from balancebot_tuner.objective import ObjectiveWeights, episode_cost
+from balancebot_tuner.objective import (
+    ObjectiveWeights,
+    episode_cost,
+    eta_options,
+    trajectory_cost,
+)
 
 
 class EvaluationError(ValueError):
@@ -33,6 +44,8 @@ class EvaluationError(ValueError):
 
 
 Task = tuple[str, tuple[float, ...] | None, int, int]   # (key, eta or None, scenario idx, seed)
+ENGINES = ('batch', 'scalar')
+BATCH_CHUNK = 512  # in-process batch engine: episodes per run_batch call (journal granularity)
 ResultCallback = Callable[[list[tuple[str, float]]], None]
 
 
@@ -45,18 +58,31 @@ def episode_key(eta: ArrayLike | None, scenario_index: int, seed: int) -> str:
     return f'{tag}|s{scenario_index}|seed{int(seed)}'
 
 
-def _run_chunk(context: tuple[tuple[Any, ...], str, ObjectiveWeights, dict[str, Any],
-                              Callable[..., Any] | None],
-               tasks: list[Task]) -> list[tuple[str, float]]:
+def _run_chunk(context: tuple[Any, ...], tasks: list[Task]) -> list[tuple[str, float]]:
     """Worker entry point (module level so process pools can pickle it).
 
-    context = (scenarios, controller, weights, controller_options, runner).
+    context = (scenarios, controller, weights, controller_options, runner, engine,
+    plant_scenarios).
     """
-    scenarios, controller, weights, controller_options, runner = context
+    scenarios, controller, weights, controller_options, runner, engine, plants = context
+    if runner is None and engine == 'batch':
+        from balancebot_tuner.batch_episode import EpisodeJob, run_batch
+
+        jobs = []
+        for _key, eta, s_idx, seed in tasks:
+            options = dict(controller_options)
+            if eta is not None:
+                options.update(eta_options(eta))
+            jobs.append(EpisodeJob(scenarios[s_idx], controller, seed, options,
+                                   None if plants is None else plants[s_idx]))
+        trajs = run_batch(jobs)
+        return [(task[0], trajectory_cost(traj, weights))
+                for task, traj in zip(tasks, trajs, strict=True)]
     out = []
     for key, eta, s_idx, seed in tasks:
         j = episode_cost(scenarios[s_idx], controller, seed, eta, weights=weights,
-                         controller_options=controller_options, runner=runner)
+                         controller_options=controller_options, runner=runner,
+                         plant_scenario=None if plants is None else plants[s_idx])
         out.append((key, j))
     return out
 
@@ -69,9 +95,12 @@ class EvaluationEngine:
     executor : an Executor to use (not shut down by :meth:`close`); None builds a
         ProcessPoolExecutor with ``workers`` processes (default ``os.cpu_count()``), or runs
         in-process without a pool when ``workers == 1``.
-    chunks_per_worker : tasks per batch = workers * chunks_per_worker (load balance vs overhead).
+    chunks_per_worker : tasks per batch = workers * chunks_per_worker (load balance vs overhead;
+        default 1 with the batch engine, whose batches gain from size, else 2).
     runner : episode runner (picklable, module level); default
-        balancebot_tuner.episode.run_episode.
+        balancebot_tuner.episode.run_episode (through ``engine``).
+    engine : 'batch' (default) or 'scalar' (module doc); ignored with a custom ``runner``.
+    plant_scenarios : true plant per scenario (None: each scenario is its own plant).
     """
 
     def __init__(self, scenarios: Sequence[Any], seeds: Sequence[int], *,
@@ -79,9 +108,11 @@ class EvaluationEngine:
                  weights: ObjectiveWeights | None = None,
                  controller_options: dict[str, Any] | None = None,
                  executor: Executor | None = None, workers: int | None = None,
-                 chunks_per_worker: int = 2, runner: Callable[..., Any] | None = None,
+                 chunks_per_worker: int | None = None,
+                 runner: Callable[..., Any] | None = None,
                  cache: dict[str, float] | None = None,
-                 on_result: ResultCallback | None = None) -> None:
+                 on_result: ResultCallback | None = None, engine: str = 'batch',
+                 plant_scenarios: Sequence[Any] | None = None) -> None:
         """Configure the engine (see class docstring)."""
         if not scenarios:
             msg = 'scenarios: need at least one scenario'
@@ -92,8 +123,17 @@ class EvaluationEngine:
         if workers is not None and workers < 1:
             msg = f'workers must be >= 1, got {workers}'
             raise EvaluationError(msg)
+        if engine not in ENGINES:
+            msg = f'engine must be one of {", ".join(ENGINES)}, got {engine!r}'
+            raise EvaluationError(msg)
+        if chunks_per_worker is None:
+            chunks_per_worker = 1 if engine == 'batch' and runner is None else 2
         if chunks_per_worker < 1:
             msg = f'chunks_per_worker must be >= 1, got {chunks_per_worker}'
+            raise EvaluationError(msg)
+        if plant_scenarios is not None and len(plant_scenarios) != len(scenarios):
+            msg = (f'plant_scenarios: need one per scenario ({len(scenarios)}), got '
+                   f'{len(plant_scenarios)}')
             raise EvaluationError(msg)
         self.scenarios = tuple(scenarios)
         self.seeds = tuple(int(s) for s in seeds)
@@ -103,6 +143,8 @@ class EvaluationEngine:
         self.workers = workers if workers is not None else (os.cpu_count() or 1)
         self.chunks_per_worker = chunks_per_worker
         self.runner = runner
+        self.engine = engine
+        self.plant_scenarios = None if plant_scenarios is None else tuple(plant_scenarios)
         self.cache: dict[str, float] = cache if cache is not None else {}
         self.on_result = on_result
         self._executor = executor
@@ -151,11 +193,12 @@ class EvaluationEngine:
         if not tasks:
             return
         context = (self.scenarios, self.controller, self.weights, self.controller_options,
-                   self.runner)
+                   self.runner, self.engine, self.plant_scenarios)
         executor = self._get_executor()
         if executor is None:
-            for task in tasks:
-                self._store(_run_chunk(context, [task]))
+            step = BATCH_CHUNK if self.engine == 'batch' and self.runner is None else 1
+            for i in range(0, len(tasks), step):
+                self._store(_run_chunk(context, tasks[i:i + step]))
             return
         n_chunks = max(1, min(len(tasks), self.workers * self.chunks_per_worker))
         chunks = [tasks[i::n_chunks] for i in range(n_chunks)]

@@ -179,12 +179,14 @@ class _NoTelemetry:
 def episode_cost(scenario: Any, controller: str, seed: int, eta: ArrayLike | None, *,
                  weights: ObjectiveWeights | None = None,
                  controller_options: dict[str, Any] | None = None,
-                 runner: Callable[..., Any] | None = None) -> float:
+                 runner: Callable[..., Any] | None = None,
+                 plant_scenario: Any | None = None) -> float:
     """Run one episode (``balancebot_tuner.episode.run_episode`` by default) and return its J.
 
     ``eta=None`` keeps the controller's own default learning rates. With the default runner the
     controller is built here exactly as the runner would (registry, scenario with ``seed``) and
-    run without telemetry recording.
+    run without telemetry recording; ``plant_scenario`` is the true plant simulated (default
+    runner only; None: ``scenario``).
     """
     options = dict(controller_options or {})
     if eta is not None:
@@ -198,8 +200,11 @@ def episode_cost(scenario: Any, controller: str, seed: int, eta: ArrayLike | Non
 
         seeded = dataclasses.replace(scenario, seed=int(seed))
         ctrl = _NoTelemetry(make_controller(controller, seeded, **options))
-        traj = run_episode(seeded, ctrl, seed=int(seed))
+        traj = run_episode(seeded, ctrl, seed=int(seed), plant_scenario=plant_scenario)
     else:
+        if plant_scenario is not None:
+            msg = 'episode_cost: plant_scenario needs the default runner'
+            raise ObjectiveError(msg)
         traj = runner(scenario, controller, seed=int(seed), controller_options=options)
     return trajectory_cost(traj, weights)
 

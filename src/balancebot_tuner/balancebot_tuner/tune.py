@@ -1,14 +1,16 @@
 """``tune`` CLI: Modified-Jaya tuning of the DFLC learning rates on simulated episodes.
 
     python -m balancebot_tuner.tune --scenario case1 --population 20 --iterations 50 \
-        --seeds 5 --out DIR [--workers N] [--json]
+        --seeds 5 --out DIR [--workers N] [--engine batch|scalar] \
+        [--executor process|dask [--scheduler ADDRESS]] [--json]
 
 Writes into DIR: ``best_eta.yaml`` (ROS 2 parameters file for ``tilt_dflc`` and ``wheel_dflc``,
 usable with ``--params-file``), ``history.json`` / ``history.csv`` (best and mean J per iteration,
 every candidate's eta and J), ``convergence.png``, ``eta_trajectory.png``, ``checkpoint.json``
 (optimizer state, atomically rewritten after every iteration) and ``episodes.jsonl`` (every
 finished episode). Restarted with the same ``--out`` and settings, it resumes from the checkpoint
-and re-uses every journaled episode. ``--json`` prints one JSON object at the end.
+and re-uses every journaled episode. ``--json`` prints one JSON object at the end. The engine and
+executor (balancebot_tuner.executors) do not change any J, so a run may be resumed with others.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from balancebot_tuner.checkpoint import (
     write_json_atomic,
 )
 from balancebot_tuner.evaluation import EvaluationEngine
+from balancebot_tuner.executors import add_executor_arguments, cluster_workers, open_executor
 from balancebot_tuner.mjaya import (
     DEFAULT_LIPSCHITZ,
     ETA_LOWER,
@@ -216,6 +219,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument('--controller-option', action='append', default=[], metavar='KEY=VALUE',
                    help='extra controller option (float if it parses, else string)')
     p.add_argument('--workers', type=int, default=None, help='processes (default: cpu count)')
+    add_executor_arguments(p, workers=False)
     p.add_argument('--runner', default=None,
                    help='episode runner module:function (default balancebot_tuner.episode:'
                         'run_episode; tests plug a stand-in here)')
@@ -265,6 +269,11 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 def run_args(args: argparse.Namespace) -> dict[str, Any]:
     """:func:`run` with parsed arguments."""
+    with open_executor(args.executor, args.workers, args.scheduler) as executor:
+        return _run_args(args, executor)
+
+
+def _run_args(args: argparse.Namespace, executor: Any) -> dict[str, Any]:
     t_start = time.perf_counter()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -309,8 +318,10 @@ def run_args(args: argparse.Namespace) -> dict[str, Any]:
     n_journaled = len(cache)
 
     scenarios = _load_scenarios(args.scenario)
+    workers = cluster_workers(executor, args.workers or 1)
     engine = EvaluationEngine(scenarios, seeds, controller=args.controller, weights=weights,
-                              controller_options=ctrl_options, workers=args.workers,
+                              controller_options=ctrl_options, workers=workers,
+                              executor=executor, engine=args.engine,
                               runner=load_runner(args.runner), cache=cache)
     per_candidate = len(scenarios) * len(seeds)
     total_episodes = (config.population * config.iterations + 1) * per_candidate
@@ -356,7 +367,8 @@ def run_args(args: argparse.Namespace) -> dict[str, Any]:
         v0 = args.seed_base + 10000
         vseeds = list(range(v0, v0 + args.validation_seeds))
         with EvaluationEngine(scenarios, vseeds, controller=args.controller, weights=weights,
-                              controller_options=ctrl_options, workers=args.workers,
+                              controller_options=ctrl_options, workers=workers,
+                              executor=executor, engine=args.engine,
                               runner=engine.runner, cache=cache,
                               on_result=journal.append) as veng:
             validation = {'validation_seeds': [vseeds[0], vseeds[-1]],
