@@ -134,6 +134,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._gyro_scale = math.radians(1.0) / GYRO_LSB_PER_DPS[self._gyro_range]
         self._rad_per_count = 2.0 * math.pi / int(gp('encoder_counts_per_rev').value)
         self._frame_id = str(gp('frame_id').value)
+        # imu/data_raw covariances (diagonal): the noise model's variances.
+        self._gyro_var = float(gp('gyro_noise_std_radps').value) ** 2
+        self._accel_var = float(gp('accel_noise_std_mps2').value) ** 2
         self._stamp_board = str(gp('stamp_source').value) == 'board'
         if str(gp('stamp_source').value) not in ('host', 'board'):
             msg = f"stamp_source must be 'host' or 'board', got {gp('stamp_source').value!r}"
@@ -239,6 +242,15 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         d('encoder_counts_per_rev', 2200, ro('Encoder counts per wheel revolution (x4).',
                                              integer_range=irange(1, 10**7)))
         d('frame_id', 'imu_link', ro('frame_id of imu/data_raw.'))
+        d('gyro_noise_std_radps', 0.03, ro('Gyro white-noise std per axis, rad/s: imu/data_raw '
+                                           'angular_velocity_covariance = std^2 on the diagonal '
+                                           "(default: the paper's sensor noise, the simulation's "
+                                           'sensor_std; measure the board at rest).',
+                                           floating_point_range=frange(0.0, 10.0)))
+        d('accel_noise_std_mps2', 0.294, ro('Accelerometer white-noise std per axis, m/s^2: '
+                                            'linear_acceleration_covariance = std^2 on the '
+                                            "diagonal (default: the paper's sensor_std * g).",
+                                            floating_point_range=frange(0.0, 100.0)))
         d('stamp_source', 'host', ro('host: board time mapped to the node clock (the robot); '
                                      'board: the board time itself (simulated board in '
                                      'lockstep, with publish_clock and use_sim_time).'))
@@ -409,6 +421,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         _set_stamp(imu.header, stamp_ns)
         imu.header.frame_id = self._frame_id
         imu.orientation_covariance[0] = -1.0
+        for i in (0, 4, 8):
+            imu.angular_velocity_covariance[i] = self._gyro_var
+            imu.linear_acceleration_covariance[i] = self._accel_var
         imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = (
             float(v) for v in gyro)
         imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (

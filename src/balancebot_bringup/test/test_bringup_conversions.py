@@ -105,3 +105,25 @@ def test_pairing_expiry_reports_incomplete_stamps():
     assert p.expired(1e9) == []
     assert p.expired(-1.0) == [0]
     assert p.pending_slots(0) == ['a', 'b']
+
+
+def test_ground_truth_twist_is_in_base_link_and_decodes_exactly():
+    """nav_msgs/Odometry: twist in child_frame_id (base_link, pitched by theta); exact inverse."""
+    import math
+
+    import numpy as np
+    from balancebot_sim.plant_node import body_velocity, odometry_msg_from_state, odometry_state
+
+    msg = odometry_msg_from_state(0, [0.3, 0.5, math.radians(30.0), -0.2])
+    assert msg.child_frame_id == 'base_link'
+    v = msg.twist.twist.linear
+    # Moving forward while leaning forward: the body x axis sees cos, its z axis sin.
+    assert v.x == pytest.approx(0.5 * math.cos(math.radians(30.0)), abs=1e-15)
+    assert v.z == pytest.approx(0.5 * math.sin(math.radians(30.0)), abs=1e-15)
+    assert msg.twist.twist.angular.y == -0.2
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        state = [rng.normal(), rng.normal() * 10.0 ** rng.uniform(-6, 1),
+                 rng.uniform(-1.4, 1.4), rng.normal()]
+        assert odometry_state(odometry_msg_from_state(0, state)) == tuple(state)
+    assert body_velocity(0.0, 0.3) == (0.0, 0.0)

@@ -122,8 +122,8 @@ def test_second_episode_after_resets_reproduces_the_core_runner():
     from balancebot_bringup.graph import build_graph
     from balancebot_bringup.runners import OneProcessRunner
     from balancebot_bringup.testing import Probe, ros_context, spin_until, stamp_ns
-    from balancebot_control.ros_conversions import command_qos, latched_qos, quaternion_to_pitch
-    from balancebot_sim.plant_node import TRUTH_QOS
+    from balancebot_control.ros_conversions import command_qos, latched_qos
+    from balancebot_sim.plant_node import TRUTH_QOS, odometry_state
     from balancebot_sim.scenario import load_scenario
     from balancebot_tuner.episode import run_episode
     from geometry_msgs.msg import WrenchStamped
@@ -156,12 +156,7 @@ def test_second_episode_after_resets_reproduces_the_core_runner():
         starts = [i for i, m in enumerate(truth) if stamp_ns(m.header) == 0]
         assert len(starts) == 2 and starts[1] >= n_truth - 1
         ep2 = truth[starts[1]:]
-        state = np.array([(m.pose.pose.position.x, m.twist.twist.linear.x,
-                           quaternion_to_pitch(m.pose.pose.orientation.x,
-                                               m.pose.pose.orientation.y,
-                                               m.pose.pose.orientation.z,
-                                               m.pose.pose.orientation.w),
-                           m.twist.twist.angular.y) for m in ep2])
+        state = np.array([odometry_state(m) for m in ep2])
         c0 = [i for i, m in enumerate(cmds) if stamp_ns(m.header) == 0][-1]
         assert c0 >= n_cmd
         u = {stamp_ns(m.header): m.wrench.torque.y for m in cmds[c0:]}

@@ -277,12 +277,10 @@ class GraphEpisodeRunner:
 
     # -- subscriptions --------------------------------------------------------------------------
     def _on_truth(self, msg: Any) -> None:
-        from balancebot_control.ros_conversions import quaternion_to_pitch
+        from balancebot_sim.plant_node import odometry_state
 
-        q = msg.pose.pose.orientation
-        self.truth[_stamp_ns(msg.header)] = (
-            float(msg.pose.pose.position.x), float(msg.twist.twist.linear.x),
-            float(quaternion_to_pitch(q.x, q.y, q.z, q.w)), float(msg.twist.twist.angular.y))
+        # Twist in base_link (nav_msgs/Odometry): odometry_state is the plant's exact inverse.
+        self.truth[_stamp_ns(msg.header)] = odometry_state(msg)
         self._last_progress = time.monotonic()
 
     def _on_command(self, msg: Any) -> None:

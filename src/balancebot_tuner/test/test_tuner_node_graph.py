@@ -97,6 +97,14 @@ def _branch_eta(executor, probe, node):
     return [v.double_value for v in resp.values]
 
 
+def _in_effect(node, eta):
+    """[eta_w, eta_c, eta_sigma] as ``node`` holds them (wheel: eta_c, eta_sigma read-only 0).
+
+    The position loop holds the wheel antecedents' rates at 0 (docs/dflc.md).
+    """
+    return [eta[0], 0.0, 0.0] if node == 'wheel_dflc' else list(eta)
+
+
 def test_small_run_completes_and_matches_the_offline_objective(graph, tmp_path):
     runner, _ctx, executor, probe, tuner = graph
     # Generous timeouts here: on this shared 2-core machine a 2 s service or stall timeout can
@@ -145,7 +153,7 @@ def _small_run_matches_the_offline_objective(runner, executor, probe, tuner, tmp
     params = yaml.safe_load((tmp_path / 'graph' / 'best_eta.yaml').read_text())
     best = [summary['eta_best'][k] for k in ('eta_w', 'eta_c', 'eta_sigma')]
     for node in ('tilt_dflc', 'wheel_dflc'):
-        assert _branch_eta(executor, probe, node) == best
+        assert _branch_eta(executor, probe, node) == _in_effect(node, best)
         assert list(params[node]['ros__parameters'].values()) == best
     assert runner.dead() == {}
 
@@ -173,7 +181,7 @@ def test_tune_while_running_is_refused_and_cancel_ends_the_run_which_then_resume
     assert tuner.wait(5.0)
     assert not (out / 'summary.json').exists()
     for node in ('tilt_dflc', 'wheel_dflc'):   # learning rates of before the run restored
-        assert _branch_eta(executor, probe, node) == before
+        assert _branch_eta(executor, probe, node) == _in_effect(node, before)
     # Restart with the same output folder: resumes from the checkpoint and finishes.
     _set(tuner, fresh=False)
     assert _call(executor, probe, 'tune').success
