@@ -8,12 +8,12 @@ outcome from the final ``/plant/episode_status``. Rows follow the episode runner
 (N = steps rows, or up to the fall sample), so the same metrics apply to graph and core runs.
 
 ``report BAG [BAG ...] --out DIR`` writes DIR/report.md, DIR/summary.json and PNG figures;
-``report --core SCENARIO --controller NAME`` does the same for a core episode (no ROS).
+``report --core SCENARIO --controller NAME`` does the same for a core episode (no ROS). Errors (a
+missing or unreadable bag, an unknown scenario or controller): one line on stderr, exit code 2.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from balancebot_node_helpers import cli
 
 
 class ReportError(ValueError):
@@ -189,38 +191,56 @@ def write_report(cases: Mapping[str, Mapping[str, Any]], out: Path, title: str,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``report``: bags (or a core run) -> report.md, summary.json, figures."""
-    from balancebot_tuner.metrics import episode_metrics
+    """``report``: bags (or a core run) -> report.md, summary.json, figures; 2 on an error."""
+    from balancebot_bringup.runners import cli_errors
 
-    ap = argparse.ArgumentParser(description='Metrics table and figures from graph bags.')
+    ap = cli.ArgumentParser(prog='report',
+                            description='Metrics table and figures from graph bags.')
     ap.add_argument('bags', nargs='*', help='rosbag2 directories recorded from the graph')
     ap.add_argument('--core', default=None, help='scenario of a core episode instead of bags')
     ap.add_argument('--controller', default='lqr', help='controller of the core episode')
     ap.add_argument('--seed', type=int, default=None)
     ap.add_argument('--out', default='results/report')
     args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cases: dict[str, dict[str, Any]] = {}
-    try:
-        if args.core:
-            from balancebot_sim.scenario import load_scenario
-            from balancebot_tuner.episode import run_episode
+    if not args.bags and not args.core:
+        ap.error('give bags or --core SCENARIO')
 
-            traj = run_episode(load_scenario(args.core), args.controller, seed=args.seed)
-            cases[args.core] = {'metrics': episode_metrics(traj),
-                                'figures': figures({args.controller: traj}, out, args.core)}
-        for bag in args.bags:
-            traj = trajectory_from_bag(bag)
-            name = Path(bag).name
-            cases[name] = {'metrics': episode_metrics(traj), 'bag': str(bag),
-                           'figures': figures({name: traj}, out, name)}
-    except (ReportError, OSError, ValueError) as exc:
-        print(f'report: {exc}', file=sys.stderr)
-        return 1
-    if not cases:
-        print('report: give bags or --core SCENARIO', file=sys.stderr)
-        return 2
+    def body() -> int:
+        from balancebot_tuner.episode import EpisodeError
+        from balancebot_tuner.metrics import MetricsError
+        from rosbags.rosbag2 import ReaderError
+
+        try:
+            return _report(args)
+        except (EpisodeError, MetricsError, ReaderError) as exc:
+            raise ReportError(str(exc)) from exc
+
+    return cli.run_cli('report', body, (ReportError, *cli_errors()))
+
+
+def _report(args: Any) -> int:
+    """Cases from the bags / the core run, then report.md and summary.json under ``--out``."""
+    from balancebot_tuner.metrics import episode_metrics
+
+    cases: dict[str, dict[str, Any]] = {}
+    out = Path(args.out)
+    for bag in args.bags:   # every bag exists before anything runs or is written
+        if not Path(bag).is_dir():
+            msg = f'bag {bag!r} is not a rosbag2 directory'
+            raise ReportError(msg)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.core:
+        from balancebot_sim.scenario import load_scenario
+        from balancebot_tuner.episode import run_episode
+
+        traj = run_episode(load_scenario(args.core), args.controller, seed=args.seed)
+        cases[args.core] = {'metrics': episode_metrics(traj),
+                            'figures': figures({args.controller: traj}, out, args.core)}
+    for bag in args.bags:
+        traj = trajectory_from_bag(bag)
+        name = Path(bag).name
+        cases[name] = {'metrics': episode_metrics(traj), 'bag': str(bag),
+                       'figures': figures({name: traj}, out, name)}
     path = write_report(cases, out, 'balancebot report')
     (out / 'summary.json').write_text(json.dumps(
         {c: {k: (v[k] if k != 'figures' else [str(f) for f in v[k]]) for k in v}
