@@ -1,25 +1,42 @@
-"""Graph benchmark: lockstep real-time factor (one process, multi-process), real-time latency.
+"""Graph benchmark: lockstep real-time factor, real-time latency; EventsExecutor vs the old path.
 
-Each figure is measured in the same run as the core episode runner's speed (same scenario,
-controller, duration), so the ROS overhead is read against the machine's current load:
+Every graph figure is measured twice in the same run: on rclpy's ``EventsExecutor`` (``events``,
+what every node process and runner uses now) and on ``SingleThreadedExecutor`` (``single``, the
+old path, ``BALANCEBOT_EXECUTOR=single``), and next to the core episode runner's speed (same
+scenario, controller, duration), so the ratios hold on a loaded machine:
 
 * core: ``balancebot_tuner.episode.run_episode`` wall time -> real-time factor (sim s / wall s);
-* lockstep one-process (SingleThreadedExecutor; also rclpy's EventsExecutor) / multi-process:
-  the plant's episode wall time (first command to the end) -> real-time factor;
-* realtime multi-process (and one-process): sample-to-command latency measured by the plant (wall
-  clock from publishing sample k to receiving the command stamped k), p50/p99/max in ms.
+* lockstep one-process / multi-process: the plant's episode wall time (first command to the
+  end) -> real-time factor;
+* realtime multi-process / one-process: sample-to-command latency measured by the plant (wall
+  clock from publishing sample k to receiving the command stamped k), p50/p99/max in ms, plus
+  the episode outcome (finished/fallen), command timeouts and whether the plant kept to the wall
+  clock (k periods took at least (k - 1) Ts). A real-time fall is reported here, never accepted
+  by a test (the real-time e2e test moved here).
+* ``load_1min``: ``os.getloadavg()`` before and after (2 cores here: above 2 the graph shares
+  them), and the issue targets (p99 <= 2 ms real time multi-process, RTF >= 8 lockstep
+  multi-process, >= 20 one process) with met / not met.
 
-``python bench/graph.py [--json] [--controller dflc] [--scenario case1] [--duration 5]``.
-Needs the colcon overlay (``make setup``; ``source tools/ros_env.sh``).
+``python bench/graph.py [--json] [--controller dflc] [--scenario case1] [--duration 5]
+[--executors events single]``. Needs the colcon overlay (``make setup``; ``source
+tools/ros_env.sh``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from typing import Any
+
+RUNS = (('lockstep', 'one'), ('lockstep', 'multi'), ('realtime', 'multi'), ('realtime', 'one'))
+TARGETS = {   # issue 11 item 1 / issue 12 item 3
+    'realtime_multi_p99_ms_max': 2.0,
+    'lockstep_multi_rtf_min': 8.0,
+    'lockstep_one_rtf_min': 20.0,
+}
 
 
 def core_speed(controller: str, scenario: str, duration_s: float) -> dict[str, Any]:
@@ -37,7 +54,7 @@ def core_speed(controller: str, scenario: str, duration_s: float) -> dict[str, A
 
 
 def graph_run(controller: str, scenario: str, duration_s: float, mode: str,
-              runner: str, *, executor: str = 'single') -> dict[str, Any]:
+              runner: str, *, executor: str = 'events') -> dict[str, Any]:
     """One graph episode; RTF from the plant's own wall time, latency stats from its status."""
     from balancebot_bringup.graph import GraphConfig
     from balancebot_bringup.runners import run_graph
@@ -48,12 +65,58 @@ def graph_run(controller: str, scenario: str, duration_s: float, mode: str,
     status = result['status']
     wall = status.get('wall_s')
     sim = float(status.get('t_s') or 0.0)
-    return {
-        'state': status.get('state'), 'sim_s': sim, 'wall_s': wall,
-        'real_time_factor': sim / wall if wall else None,
+    k = int(status.get('k') or 0)
+    out = {
+        'executor': executor, 'state': status.get('state'), 'k': k, 'sim_s': sim,
+        'wall_s': wall, 'real_time_factor': sim / wall if wall else None,
         'latency_ms': status.get('latency_ms'), 'resends': status.get('resends'),
         'command_timeouts': status.get('command_timeouts'),
         'startup_and_stop_wall_s': result['total_wall_s'],
+    }
+    if mode == 'realtime':
+        ts = 0.01
+        out['paced_by_wall_clock'] = bool(wall is not None and wall >= ts * (k - 1) - 1e-3)
+    return out
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return a / b if a and b else None
+
+
+def compare(out: dict[str, Any], executors: list[str]) -> dict[str, Any]:
+    """Events-over-single ratios of every run (RTF: higher is better; latency: single / events)."""
+    if 'events' not in executors or 'single' not in executors:
+        return {}
+    ratios: dict[str, Any] = {}
+    for mode, runner in RUNS:
+        ev, st = out[f'{mode}_{runner}']['events'], out[f'{mode}_{runner}']['single']
+        if mode == 'lockstep':
+            ratios[f'{mode}_{runner}_rtf_events_over_single'] = _ratio(
+                ev['real_time_factor'], st['real_time_factor'])
+        else:
+            for q in ('p50', 'p99'):
+                ratios[f'{mode}_{runner}_latency_{q}_single_over_events'] = _ratio(
+                    (st['latency_ms'] or {}).get(q), (ev['latency_ms'] or {}).get(q))
+    return ratios
+
+
+def targets(out: dict[str, Any]) -> dict[str, Any]:
+    """The issue targets on the events runs: value and met."""
+    ev = {key: out[key].get('events') for key in out if isinstance(out[key], dict)
+          and 'events' in out[key]}
+    p99 = ((ev.get('realtime_multi') or {}).get('latency_ms') or {}).get('p99')
+    rtf_m = (ev.get('lockstep_multi') or {}).get('real_time_factor')
+    rtf_o = (ev.get('lockstep_one') or {}).get('real_time_factor')
+    return {
+        'realtime_multi_p99_ms': {'value': p99, 'target_max': TARGETS['realtime_multi_p99_ms_max'],
+                                  'met': p99 is not None
+                                  and p99 <= TARGETS['realtime_multi_p99_ms_max']},
+        'lockstep_multi_rtf': {'value': rtf_m, 'target_min': TARGETS['lockstep_multi_rtf_min'],
+                               'met': rtf_m is not None
+                               and rtf_m >= TARGETS['lockstep_multi_rtf_min']},
+        'lockstep_one_rtf': {'value': rtf_o, 'target_min': TARGETS['lockstep_one_rtf_min'],
+                             'met': rtf_o is not None
+                             and rtf_o >= TARGETS['lockstep_one_rtf_min']},
     }
 
 
@@ -64,36 +127,46 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--controller', default='dflc')
     ap.add_argument('--scenario', default='case1')
     ap.add_argument('--duration', type=float, default=5.0, help='episode length, s')
+    ap.add_argument('--executors', nargs='+', choices=('events', 'single'),
+                    default=['events', 'single'])
     args = ap.parse_args(argv)
     out: dict[str, Any] = {'controller': args.controller, 'scenario': args.scenario,
-                           'duration_s': args.duration}
+                           'duration_s': args.duration, 'cpus': os.cpu_count(),
+                           'load_1min_before': os.getloadavg()[0]}
     out['core'] = core_speed(args.controller, args.scenario, args.duration)
-    out['lockstep_one_process'] = graph_run(args.controller, args.scenario, args.duration,
-                                            'lockstep', 'one')
-    out['lockstep_one_process_events'] = graph_run(
-        args.controller, args.scenario, args.duration, 'lockstep', 'one', executor='events')
-    out['lockstep_multi_process'] = graph_run(args.controller, args.scenario, args.duration,
-                                              'lockstep', 'multi')
-    out['realtime_multi_process'] = graph_run(args.controller, args.scenario, args.duration,
-                                              'realtime', 'multi')
-    out['realtime_one_process'] = graph_run(args.controller, args.scenario, args.duration,
-                                            'realtime', 'one')
+    for mode, runner in RUNS:
+        out[f'{mode}_{runner}'] = {
+            ex: graph_run(args.controller, args.scenario, args.duration, mode, runner,
+                          executor=ex) for ex in args.executors}
     out['core_after'] = core_speed(args.controller, args.scenario, args.duration)
+    out['load_1min_after'] = os.getloadavg()[0]
+    out['ratios'] = compare(out, args.executors)
+    out['targets'] = targets(out)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    print(f'graph benchmark: {args.controller} on {args.scenario}, {args.duration} s episodes')
-    for key in ('core', 'lockstep_one_process', 'lockstep_one_process_events',
-                'lockstep_multi_process',
-                'realtime_multi_process', 'realtime_one_process', 'core_after'):
-        r = out[key]
-        rtf = r.get('real_time_factor')
-        line = f'  {key:28s} RTF {rtf:8.2f}' if rtf else f'  {key:28s} RTF      -'
-        lat = r.get('latency_ms')
-        if lat and lat.get('p50') is not None:
-            line += (f"   latency p50 {lat['p50']:.2f} ms  p99 {lat['p99']:.2f} ms  "
-                     f"max {lat['max']:.2f} ms (n={lat['n']})")
-        print(line)
+    print(f'graph benchmark: {args.controller} on {args.scenario}, {args.duration} s episodes, '
+          f"load {out['load_1min_before']:.2f} -> {out['load_1min_after']:.2f} "
+          f"on {out['cpus']} cpus")
+    for key in ('core', *(f'{m}_{r}' for m, r in RUNS), 'core_after'):
+        rows = out[key] if 'real_time_factor' not in out[key] else {'': out[key]}
+        for ex, r in rows.items():
+            rtf = r.get('real_time_factor')
+            name = f'{key} [{ex}]' if ex else key
+            line = f'  {name:28s} RTF {rtf:8.2f}' if rtf else f'  {name:28s} RTF      -'
+            lat = r.get('latency_ms')
+            if lat and lat.get('p50') is not None and key.startswith('realtime'):
+                line += (f"   latency p50 {lat['p50']:.2f} ms  p99 {lat['p99']:.2f} ms  "
+                         f"max {lat['max']:.2f} ms (n={lat['n']}) {r['state']}, "
+                         f"{r['command_timeouts']} timeouts")
+            print(line)
+    for name, value in out['ratios'].items():
+        print(f'  {name:52s} {value:.2f}' if value else f'  {name:52s} -')
+    for name, t in out['targets'].items():
+        bound = f"<= {t['target_max']}" if 'target_max' in t else f">= {t['target_min']}"
+        value = t['value']
+        shown = f'{value:.2f}' if value is not None else '-'
+        print(f"  target {name:24s} {shown:>8s} ({bound}): {'met' if t['met'] else 'NOT met'}")
     return 0
 
 

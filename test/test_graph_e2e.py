@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import signal
 
 import numpy as np
@@ -11,20 +10,24 @@ import pytest
 import rclpy  # noqa: F401  (a hard requirement: a missing rclpy fails, never skips)
 from balancebot_bringup.graph import GraphConfig, build_graph
 from balancebot_bringup.runners import MultiProcessRunner, RunnerError, run_graph
+from balancebot_node_helpers.node_main import EXECUTORS
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.mark.slow
-def test_graph_multiprocess_lockstep_balances_case1_exactly_like_the_core(tmp_path):
+@pytest.mark.parametrize('executor', EXECUTORS)
+def test_graph_multiprocess_lockstep_balances_case1_exactly_like_the_core(tmp_path, executor):
+    """Every node process (and the runner) on ``executor``: the core's trajectory, bit for bit."""
     from balancebot_bringup.report import trajectory_from_bag
     from balancebot_tuner.episode import run_episode
     from balancebot_tuner.metrics import episode_metrics
 
     bag = tmp_path / 'case1'
     result = run_graph(GraphConfig(controller='dflc', scenario='case1'), runner='multi',
-                       bag=bag, timeout_s=240.0, log_dir=tmp_path / 'logs')
+                       executor=executor, bag=bag, timeout_s=240.0, log_dir=tmp_path / 'logs')
     assert result['status']['state'] == 'finished', result
+    assert result['executor'] == executor
     assert all(code == 0 for code in result['returncodes'].values()), result['returncodes']
     traj = trajectory_from_bag(bag)
     assert not traj.fallen and len(traj) == traj.scenario.steps
@@ -99,19 +102,6 @@ def test_graph_runner_reports_a_node_that_dies(tmp_path):
     assert 'controller must be one of' in str(info.value)
 
 
-@pytest.mark.slow
-def test_graph_realtime_episode_runs_against_the_wall_clock(tmp_path):
-    result = run_graph(GraphConfig(controller='lqr', mode='realtime', duration_s=2.0),
-                       runner='multi', timeout_s=120.0, log_dir=tmp_path)
-    status = result['status']
-    assert status['state'] in ('finished', 'fallen')
-    latency = status['latency_ms']
-    assert latency['n'] > 0 and math.isfinite(latency['p50'])
-    # Stepped by the wall clock: k periods of 10 ms take at least (k - 1) x 10 ms.
-    assert status['wall_s'] >= 0.01 * (status['k'] - 1) - 1e-3, status
-    if status['fallen']:
-        # Real time on a shared machine: the LQR falls only when the loop is late by 3+
-        # samples (measured offline: fine at 3, falls at 5), never with a prompt graph.
-        assert latency['p99'] > 20.0, status
-    else:
-        assert status['state'] == 'finished' and status['k'] == 200
+# The real-time episode (outcome and latency depend on the wall clock and the machine load) is
+# measured in bench/graph.py (realtime_multi / realtime_one, both executors), never asserted
+# here; the real-time mode itself is covered above (the fusion kill) and in the node tests.

@@ -18,8 +18,9 @@ only the episode *runner* differs: :class:`GraphEpisodeRunner` has the signature
    a fall keeps the fall sample with zero torque), scored by the unchanged objective.
 
 Service calls never use ``spin_until_future_complete`` (~17 ms per call here): all requests of a
-phase are sent at once and the worker's SingleThreadedExecutor is spun with
-``spin_once(timeout_sec=0.05)`` until every future is done (sub-millisecond per call).
+phase are sent at once and the worker's executor (EventsExecutor, or SingleThreadedExecutor with
+``BALANCEBOT_EXECUTOR=single``) is spun with ``spin_once(timeout_sec=0.05)`` until every future
+is done (sub-millisecond per call).
 
 Faults: a service or an episode that does not answer within its timeout raises
 :class:`GraphTimeoutError`; the runner retries the episode once and then raises
@@ -214,7 +215,7 @@ class GraphEpisodeRunner:
     """Runs episodes through the live graph; a drop-in ``runner`` for the evaluation engine.
 
     ``node`` is a worker node the runner owns the callbacks of (clients, subscriptions) and
-    ``executor`` the SingleThreadedExecutor spinning only it (in the tuning thread).
+    ``executor`` the executor spinning only it (in the tuning thread; either kind).
     ``cancel`` (a threading.Event) aborts a wait with :class:`GraphCancelledError`.
     """
 
