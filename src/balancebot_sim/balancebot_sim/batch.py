@@ -190,6 +190,8 @@ class BatchSimulator:
         self._dist_lo = [float(d_start[d].min()) for d in range(n_dist)]
         self._dist_hi = [float(d_end[d].max()) for d in range(n_dist)]
         self._n_col = N_PROCESS_NORMALS + n_dist + N_SAMPLE_NORMALS
+        self._ca = np.stack((r['c'], r['a']))   # [c; a] for the stacked accelerations
+        self._h_pair = tuple(np.stack((r[k], r[k])) for k in ('h', 'h2', 'h6'))
         self._ts_lo = float(r['ts'].min())
         self._ts_hi = float(r['ts'].max())
 
@@ -223,10 +225,9 @@ class BatchSimulator:
         self._block = np.zeros((self._n_col, self._block_steps, n_rows))
         self._block_pos = self._block_steps       # refill before the first step
         init = [sc.initial_state for sc in self.scenarios]
-        self.x = np.array([i.x_m for i in init])
-        self.x_dot = np.array([i.x_dot_mps for i in init])
-        self.theta = np.array([math.radians(i.theta_deg) for i in init])
-        self.theta_dot = np.array([math.radians(i.theta_dot_dps) for i in init])
+        self._xt = np.array([[i.x_m for i in init], [math.radians(i.theta_deg) for i in init]])
+        self._vw = np.array([[i.x_dot_mps for i in init],
+                             [math.radians(i.theta_dot_dps) for i in init]])
         self.k = 0
         self.t_s = np.zeros(n_rows)
         self.applied_torque_nm = np.zeros(n_rows)
@@ -237,6 +238,29 @@ class BatchSimulator:
         x_dd, th_dd = self._accelerations(0.0, self.body_torque_nm, self.body_force_n)
         self.sample = self._measure(x_dd, th_dd, z0)
         return self.sample
+
+    # ------------------------------------------------------------------ state views
+    # The state is held stacked: [x; theta] and [x_dot; theta_dot] (2, B), so the RK4 stage and
+    # final updates are one numpy operation per pair (the same element-wise arithmetic).
+    @property
+    def x(self) -> Array:
+        """Wheel-axle position (B,), m (a view)."""
+        return self._xt[0]
+
+    @property
+    def theta(self) -> Array:
+        """Body pitch (B,), rad (a view)."""
+        return self._xt[1]
+
+    @property
+    def x_dot(self) -> Array:
+        """Velocity (B,), m/s (a view)."""
+        return self._vw[0]
+
+    @property
+    def theta_dot(self) -> Array:
+        """Pitch rate (B,), rad/s (a view)."""
+        return self._vw[1]
 
     # ------------------------------------------------------------------ models
     def _load_at(self, t: Array) -> tuple[Array, Array]:
@@ -291,19 +315,26 @@ class BatchSimulator:
 
     def _accelerations(self, u: Array | float, body_torque: Array | float,
                        body_force: Array | float) -> tuple[Array, Array]:
-        """dynamics._accelerations at the current state (and sin/cos of theta kept)."""
+        """dynamics._accelerations at the current state (and sin/cos of theta kept).
+
+        Both outputs in one stacked operation: ``[c; a] * [rhs_x; rhs_t] - m12 * [rhs_t;
+        rhs_x]``, element for element the scalar ``c rhs_x - m12 rhs_t`` and ``a rhs_t - m12
+        rhs_x``.
+        """
         r = self._r
         b = r['b']
         sin_t = np.sin(self.theta)
         cos_t = np.cos(self.theta)
         td = self.theta_dot
-        rhs_x = u / r['r'] + b * sin_t * td * td - r['dx'] * self.x_dot + body_force
-        rhs_t = (r['bg'] * sin_t - u - r['dth'] * td + body_torque
-                 + body_force * r['l'] * cos_t)
+        rhs = np.empty((2, self.size))
+        rhs[0] = u / r['r'] + b * sin_t * td * td - r['dx'] * self.x_dot + body_force
+        rhs[1] = (r['bg'] * sin_t - u - r['dth'] * td + body_torque
+                  + body_force * r['l'] * cos_t)
         m12 = b * cos_t
         det = r['ac'] - m12 * m12
         self._sin_t, self._cos_t = sin_t, cos_t
-        return (r['c'] * rhs_x - m12 * rhs_t) / det, (r['a'] * rhs_t - m12 * rhs_x) / det
+        acc = (self._ca * rhs - m12 * rhs[::-1]) / det
+        return acc[0], acc[1]
 
     def _quantize(self, value: Array, lsb: Array) -> tuple[Array, Array]:
         raw = np.clip(np.rint(value * lsb), INT16_MIN, INT16_MAX)
@@ -357,15 +388,31 @@ class BatchSimulator:
         """Draw the next ``block_steps`` steps of normals of every row from its own stream."""
         blk = self._block
         n_blk = self._block_steps
-        for b, rng in enumerate(self._rngs):
-            blk[self._cols[b], :, b] = rng.standard_normal((n_blk, self._n_step[b])).T
+        for rows, cols in self._groups():
+            buf = np.empty((len(rows), n_blk, len(cols)))
+            for j, b in enumerate(rows):
+                self._rngs[b].standard_normal(out=buf[j])   # = standard_normal((K, n_step))
+            sub = buf.transpose(2, 1, 0)
+            if len(rows) == self.size:
+                blk[cols] = sub
+            else:
+                for i, c in enumerate(cols.tolist()):
+                    blk[c][:, rows] = sub[i]
         self._block_pos = 0
+
+    def _groups(self) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
+        """Rows sharing one layout of their per-step normals: (rows, block columns)."""
+        layouts: dict[tuple[int, ...], list[int]] = {}
+        for b, cols in enumerate(self._cols):
+            layouts.setdefault(tuple(cols.tolist()), []).append(b)
+        return [(np.array(rows, dtype=np.intp), np.array(cols, dtype=np.intp))
+                for cols, rows in layouts.items()]
 
     # ------------------------------------------------------------------ stepping
     @property
     def state(self) -> Array:
         """True states (B, 4) ``[x, x_dot, theta, theta_dot]``, a fresh array."""
-        return np.stack((self.x, self.x_dot, self.theta, self.theta_dot), axis=1)
+        return np.stack((self._xt[0], self._vw[0], self._xt[1], self._vw[1]), axis=1)
 
     def step(self, torque_cmd_nm: Array) -> BatchSample:
         """Apply each row's command for one period (Simulator.step per row); next samples."""
@@ -380,7 +427,7 @@ class BatchSimulator:
         r = self._r
         ts = r['ts']
         t0 = self.k * ts
-        x, v, th, w = self.x, self.x_dot, self.theta, self.theta_dot
+        v, w = self.x_dot, self.theta_dot
         tau = self._actuate(cmd, v / r['r'] - w)
         torque, force = self._period_load(t0)
         if self._block_pos >= self._block_steps:
@@ -391,14 +438,13 @@ class BatchSimulator:
         pstd = r['proc_std']
         w_x = pstd * z[0]
         w_th = pstd * z[1]
-        cos_th = np.cos(th)
+        cos_th = self._cos_t                      # cos(theta_k), kept from the last sample
         m12 = r['b'] * cos_th
         q_x = r['a'] * w_x + m12 * w_th
         q_th = m12 * w_x + r['c'] * w_th
         force_total = force + q_x
         torque_total = torque + q_th - q_x * r['l'] * cos_th
-        self.x, self.x_dot, self.theta, self.theta_dot = self._rk4(
-            x, v, th, w, tau, torque_total, force_total)
+        self._xt, self._vw = self._rk4(tau, torque_total, force_total)
         self.k += 1
         self.t_s = self.k * ts
         self.applied_torque_nm = tau
@@ -416,46 +462,57 @@ class BatchSimulator:
         self.sample = self._measure(x_dd, th_dd, z[N_PROCESS_NORMALS + self._n_dist:])
         return self.sample
 
-    def _rk4(self, x: Array, v: Array, th: Array, w: Array, u: Array,  # noqa: PLR0917
-             body_torque: Array, body_force: Array) -> tuple[Array, Array, Array, Array]:
-        """dynamics._rk4_scalar per row (same expressions, same order)."""
+    def _rk4(self, u: Array, body_torque: Array,
+             body_force: Array) -> tuple[Array, Array]:
+        """dynamics._rk4_scalar per row (same expressions, same order), on stacked pairs.
+
+        ``[x; theta]`` and ``[x_dot; theta_dot]`` and the accelerations ``[x_dd; theta_dd]``
+        are (2, B): each stacked operation is, element for element, the scalar one.
+        """
         r = self._r
-        a, b, c, ac, bb, bg = r['a'], r['b'], r['c'], r['ac'], r['bb'], r['bg']
+        b, ac, bb, bg = r['b'], r['ac'], r['bb'], r['bg']
+        a, c = r['a'], r['c']
         dx, dth = r['dx'], r['dth']
         fx0 = u / r['r'] + body_force
         ft0 = body_torque - u
         fl = body_force * r['l']
         sin, cos = np.sin, np.cos
+        n = self.size
 
-        def acc(v: Array, th: Array, w: Array) -> tuple[Array, Array]:
-            s_t = sin(th)
-            c_t = cos(th)
+        def acc(vw: Array, th: Array, s_t: Array | None = None,
+                c_t: Array | None = None) -> Array:
+            v, w = vw[0], vw[1]
+            if s_t is None:
+                s_t = sin(th)
+                c_t = cos(th)
             rhs_x = fx0 + b * s_t * w * w - dx * v
             rhs_t = bg * s_t + ft0 - dth * w + fl * c_t
             m12 = b * c_t
             inv = 1.0 / (ac - bb * c_t * c_t)
-            return (c * rhs_x - m12 * rhs_t) * inv, (a * rhs_t - m12 * rhs_x) * inv
+            out = np.empty((2, n))
+            np.multiply(c * rhs_x - m12 * rhs_t, inv, out=out[0])
+            np.multiply(a * rhs_t - m12 * rhs_x, inv, out=out[1])
+            return out
 
-        h, h2, h6 = r['h'], r['h2'], r['h6']
+        h, h2, h6 = self._h_pair
+        xt, vw = self._xt, self._vw
         for i in range(self._max_sub):
-            a1, b1 = acc(v, th, w)
-            v2, w2 = v + h2 * a1, w + h2 * b1
-            a2, b2 = acc(v2, th + h2 * w, w2)
-            v3, w3 = v + h2 * a2, w + h2 * b2
-            a3, b3 = acc(v3, th + h2 * w2, w3)
-            v4, w4 = v + h * a3, w + h * b3
-            a4, b4 = acc(v4, th + h * w3, w4)
-            xn = x + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-            thn = th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
-            vn = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            wn = w + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            th, w = xt[1], vw[1]
+            k1 = acc(vw, th, *((self._sin_t, self._cos_t) if i == 0 else ()))
+            vw2 = vw + h2 * k1
+            k2 = acc(vw2, th + h2[0] * w)
+            vw3 = vw + h2 * k2
+            k3 = acc(vw3, th + h2[0] * vw2[1])
+            vw4 = vw + h * k3
+            k4 = acc(vw4, th + h[0] * vw3[1])
+            xt_new = xt + h6 * (vw + 2.0 * vw2 + 2.0 * vw3 + vw4)
+            vw_new = vw + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             if self._uniform_sub:
-                x, th, v, w = xn, thn, vn, wn
+                xt, vw = xt_new, vw_new
             else:
                 live = i < r['substeps']
-                x, th = np.where(live, xn, x), np.where(live, thn, th)
-                v, w = np.where(live, vn, v), np.where(live, wn, w)
-        return x, v, th, w
+                xt, vw = np.where(live, xt_new, xt), np.where(live, vw_new, vw)
+        return xt, vw
 
     # ------------------------------------------------------------------ compaction
     def keep(self, index: NDArray[np.intp] | Sequence[int]) -> None:
@@ -477,8 +534,12 @@ class BatchSimulator:
         self.scenarios = [self.scenarios[i] for i in rows]
         self.seeds = self.seeds[idx]
         self.steps = self.steps[idx]
-        for name in ('x', 'x_dot', 'theta', 'theta_dot', 't_s', 'applied_torque_nm',
-                     'body_torque_nm', 'body_force_n', 'fallen', 'fall_time_s'):
+        self._xt, self._vw = self._xt[:, idx], self._vw[:, idx]
+        self._ca = self._ca[:, idx]
+        self._h_pair = tuple(hp[:, idx] for hp in self._h_pair)
+        self._sin_t, self._cos_t = self._sin_t[idx], self._cos_t[idx]
+        for name in ('t_s', 'applied_torque_nm', 'body_torque_nm', 'body_force_n', 'fallen',
+                     'fall_time_s'):
             setattr(self, name, getattr(self, name)[idx])
         if self._prev_angle is not None:
             self._prev_angle = self._prev_angle[idx]

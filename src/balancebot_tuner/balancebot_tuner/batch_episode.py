@@ -149,7 +149,7 @@ def _run_group(group: Sequence[_Prepared]) -> list[Trajectory]:
     rec_x, rec_v, rec_th, rec_w, rec_bias, u_cmd, u_app = (
         np.zeros((n_max, n_rows)) for _ in range(7))
     rec_est = np.zeros((n_max, n_rows, 4))
-    out: list[Trajectory | None] = [None] * n_rows
+    finished: list[tuple[int, int, bool, float, tuple[float, ...]]] = []
     pos = np.arange(n_rows)
     whole = True                                    # no row dropped yet: plain slices
     live = slice(None)
@@ -169,23 +169,9 @@ def _run_group(group: Sequence[_Prepared]) -> list[Trajectory]:
         if n >= next_end or fallen.any():
             done = fallen | (sim.steps <= n)
             for b in np.flatnonzero(done).tolist():
-                p = int(pos[b])
-                rows = n + 1 if fallen[b] else n
-                g = group[p]
-                out[p] = Trajectory(
-                    scenario=g.plant,
-                    controller_name=str(getattr(g.controller, 'name',
-                                                type(g.controller).__name__)),
-                    seed=g.seed, t_s=np.arange(rows) * ts[p],
-                    state=np.stack((rec_x[:rows, p], rec_v[:rows, p], rec_th[:rows, p],
-                                    rec_w[:rows, p]), axis=1),
-                    estimate=rec_est[:rows, p].copy(), torque_cmd_nm=u_cmd[:rows, p].copy(),
-                    torque_applied_nm=u_app[:rows, p].copy(), fallen=bool(fallen[b]),
-                    fall_time_s=float(sim.fall_time_s[b]) if fallen[b] else None,
-                    controller_time_us=np.full(rows, math.nan),
-                    final_state=np.array([sim.x[b], sim.x_dot[b], sim.theta[b],
-                                          sim.theta_dot[b]]),
-                    gyro_bias_est_radps=rec_bias[:rows, p].copy(), design_scenario=g.design)
+                finished.append((int(pos[b]), n + 1 if fallen[b] else n, bool(fallen[b]),
+                                 float(sim.fall_time_s[b]),
+                                 (sim.x[b], sim.x_dot[b], sim.theta[b], sim.theta_dot[b])))
             keep = np.flatnonzero(~done)
             if keep.size == 0:
                 break
@@ -208,6 +194,31 @@ def _run_group(group: Sequence[_Prepared]) -> list[Trajectory]:
         sample = sim.step(u)
         u_app[n, where] = sim.applied_torque_nm
         n += 1
+    return _trajectories(group, finished, ts, (rec_x, rec_v, rec_th, rec_w), rec_est, rec_bias,
+                         u_cmd, u_app)
+
+
+def _trajectories(group: Sequence[_Prepared],  # noqa: PLR0917
+                  finished: Sequence[tuple[int, int, bool, float, tuple[float, ...]]],
+                  ts: NDArray[np.float64], rec_state: tuple[NDArray[np.float64], ...],
+                  rec_est: NDArray[np.float64], rec_bias: NDArray[np.float64],
+                  u_cmd: NDArray[np.float64], u_app: NDArray[np.float64]) -> list[Trajectory]:
+    """Trajectories of a finished batch from its time-major records (chunk order)."""
+    state = np.ascontiguousarray(np.stack(rec_state, axis=-1).transpose(1, 0, 2))
+    est = np.ascontiguousarray(rec_est.transpose(1, 0, 2))
+    bias, cmd, app = (np.ascontiguousarray(a.T) for a in (rec_bias, u_cmd, u_app))
+    out: list[Trajectory | None] = [None] * len(group)
+    for p, rows, fallen, fall_time, final in finished:
+        g = group[p]
+        out[p] = Trajectory(
+            scenario=g.plant,
+            controller_name=str(getattr(g.controller, 'name', type(g.controller).__name__)),
+            seed=g.seed, t_s=np.arange(rows) * ts[p], state=state[p, :rows].copy(),
+            estimate=est[p, :rows].copy(), torque_cmd_nm=cmd[p, :rows].copy(),
+            torque_applied_nm=app[p, :rows].copy(), fallen=fallen,
+            fall_time_s=fall_time if fallen else None,
+            controller_time_us=np.full(rows, math.nan), final_state=np.array(final),
+            gyro_bias_est_radps=bias[p, :rows].copy(), design_scenario=g.design)
     return [t for t in out if t is not None]
 
 
