@@ -8,8 +8,10 @@ publishes ``/clock`` = the bag time of every new timestamp before its messages (
 
 ``--lockstep TOPIC`` (e.g. ``wheel_torque_cmd``) replaces the pacing by a handshake: before the
 messages of a new header stamp are published, the player waits until ``TOPIC`` carried the
-previous stamp (``--answer-timeout`` s at most): a lockstep bag replayed into the controllers-only
-graph then loses no best-effort sample however loaded the machine is.
+previous stamp, re-publishing that stamp's messages every ``RESEND_S`` while it waits (as the
+lockstep plant does: the nodes answer a repeated stamp from their caches) and giving up after
+``--answer-timeout`` s: a lockstep bag replayed into the controllers-only graph then loses no
+best-effort sample however loaded the machine is or however late its nodes matched.
 
 Default topics: every topic of the bag except ``/clock`` (use ``--clock``); docs/ros-interface.md
 lists the selections for each bringup.
@@ -34,6 +36,8 @@ from balancebot_bringup.recorder import (
 
 #: Bag topics never played unless named: the clock is re-published from the bag time instead.
 NOT_BY_DEFAULT = ('/clock',)
+#: --lockstep: re-publish the unanswered stamp's messages after this long, s (the plant's 0.25).
+RESEND_S = 0.25
 
 
 class PlayError(RuntimeError):
@@ -106,26 +110,36 @@ class BagPlayer:
             self._clock_pub = self.node.create_publisher(Clock, '/clock', 10)
         self.answered: set[int] = set()
         self.lockstep = lockstep
+        self._answer_sub = None
         if lockstep is not None:
             from geometry_msgs.msg import WrenchStamped
             from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-            self.node.create_subscription(
+            self._answer_sub = self.node.create_subscription(
                 WrenchStamped, lockstep,
                 lambda m: self.answered.add(m.header.stamp.sec * 1_000_000_000
                                             + m.header.stamp.nanosec),
                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.counts: dict[str, int] = {c.topic: 0 for c in self.connections}
         self.timeouts = 0
+        self.resends = 0
 
     def wait_for_subscribers(self, spin: Callable[[float], None], timeout_s: float) -> bool:
-        """Spin until every publisher is matched (or the timeout); True when all are."""
+        """Spin until every publisher (and the ``lockstep`` answer subscription) is matched.
+
+        Returns False when the timeout came first.
+        """
         end = time.monotonic() + timeout_s
+
+        def matched() -> bool:
+            return (all(p.get_subscription_count() > 0 for p in self._pubs.values())
+                    and (self._answer_sub is None or self._answer_sub.get_publisher_count() > 0))
+
         while time.monotonic() < end:
-            if all(p.get_subscription_count() > 0 for p in self._pubs.values()):
+            if matched():
                 return True
             spin(0.05)
-        return False
+        return matched()
 
     def _publish_clock(self, t_ns: int) -> None:
         from rosgraph_msgs.msg import Clock
@@ -134,12 +148,21 @@ class BagPlayer:
         msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
         self._clock_pub.publish(msg)
 
-    def _wait_answer(self, stamp: int, spin: Callable[[float], None], timeout_s: float) -> None:
-        end = time.monotonic() + timeout_s
+    def _wait_answer(self, stamp: int, group: list[tuple[int, bytes]],
+                     spin: Callable[[float], None], timeout_s: float) -> None:
+        """Wait for the answer to ``stamp``, re-publishing ``group`` every RESEND_S."""
+        now = time.monotonic()
+        end, resend = now + timeout_s, now + RESEND_S
         while stamp not in self.answered:
-            if time.monotonic() > end:
+            now = time.monotonic()
+            if now > end:
                 self.timeouts += 1
                 return
+            if now > resend:
+                self.resends += 1
+                for conn_id, data in group:
+                    self._pubs[conn_id].publish(data)
+                resend = now + RESEND_S
             spin(0.01)
 
     def play(self, spin: Callable[[float], None], *, rate: float = 1.0,
@@ -155,6 +178,7 @@ class BagPlayer:
         t0_wall = time.monotonic()
         last_clock: int | None = None
         last_stamp: int | None = None
+        group: list[tuple[int, bytes]] = []      # the messages stamped last_stamp
         start_ns = round(start_s * 1e9)
         for conn, t_ns, data in self.reader.messages(connections=self.connections):
             if t0_bag is None:
@@ -164,7 +188,8 @@ class BagPlayer:
             stamp = cdr_stamp_ns(data) if self._stamped[conn.id] else None
             if self.lockstep is not None:
                 if stamp is not None and last_stamp is not None and stamp != last_stamp:
-                    self._wait_answer(last_stamp, spin, answer_timeout_s)
+                    self._wait_answer(last_stamp, group, spin, answer_timeout_s)
+                    group = []
             elif rate > 0.0:
                 target = t0_wall + (t_ns - t0_bag - start_ns) * 1e-9 / rate
                 while (wait := target - time.monotonic()) > 0.0:
@@ -176,9 +201,10 @@ class BagPlayer:
             self.counts[conn.topic] += 1
             if stamp is not None:
                 last_stamp = stamp
+                group.append((conn.id, data))
             spin(0.0)
         if self.lockstep is not None and last_stamp is not None:
-            self._wait_answer(last_stamp, spin, answer_timeout_s)
+            self._wait_answer(last_stamp, group, spin, answer_timeout_s)
         return dict(self.counts)
 
     def close(self) -> None:
@@ -238,8 +264,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         player.wait_for_subscribers(spin, args.delay)
         counts = player.play(spin, rate=args.rate, answer_timeout_s=args.answer_timeout,
                              start_s=args.start_offset)
-        print(f'played {args.bag}: {counts}'
-              + (f' ({player.timeouts} answer timeouts)' if player.timeouts else ''))
+        extra = (f' ({player.resends} resends, {player.timeouts} answer timeouts)'
+                 if player.resends or player.timeouts else '')
+        print(f'played {args.bag}: {counts}{extra}')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -2,7 +2,8 @@
 # config/*.yaml (balancebot_sim/config/plant.yaml, balancebot_control/config/control.yaml);
 # these values are the defaults of the runners, the launch files and `make demo`.
 graph:
-  source: sim              # sim (plant node) | serial (balancebot_bridge serial_bridge)
+  source: sim              # sim (plant node) | serial (balancebot_bridge serial_bridge) | none
+                           # (controllers only, use_sim_time: replay a bag into them)
   mode: lockstep           # lockstep | realtime (serial is always realtime)
   controller: mjaya-dflc   # mjaya-dflc | dflc | dflc-literal | t1fnn | fcmac | lqr | pid
   scenario: case1
@@ -15,7 +16,8 @@ graph:
   realtime:
     fusion_stale_timeout_s: 0.05
     plant_command_timeout_s: 0.05
-    imu_max_age_s: 0.2        # serial source only: the bridge stamps with ROS time
+    imu_max_age_s: 0.2        # serial and none: the bridge stamps with ROS time; none checks
+                              # the age against the replayed /clock (use_sim_time)
 recorder:
   storage: mcap            # mcap | sqlite3 (falls back to sqlite3 if rosbags lacks mcap)
   topics: ['/clock', 'imu/data_raw', 'imu/data', 'joint_states', 'u_theta', 'u_x',

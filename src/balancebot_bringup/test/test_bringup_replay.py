@@ -14,7 +14,7 @@ from balancebot_bringup.play import BagPlayer, PlayError
 from balancebot_bringup.recorder import read_bag
 from balancebot_bringup.runners import OneProcessRunner, run_graph
 from balancebot_bringup.testing import Probe, ros_context, stamp_ns
-from balancebot_control.ros_conversions import command_qos
+from balancebot_control.ros_conversions import command_qos, make_wrench
 from geometry_msgs.msg import WrenchStamped
 
 pytestmark = pytest.mark.ros
@@ -123,3 +123,38 @@ def test_player_errors_name_the_bag_and_topic(tmp_path):
     bag, _ = _record(tmp_path, 'lqr', seed=0, duration_s=0.1)
     with ros_context() as (ctx, _ex), pytest.raises(PlayError, match='no topic'):
         BagPlayer(bag, ['imu/nothing'], context=ctx)
+
+
+def test_lockstep_player_resends_an_unanswered_stamp(tmp_path):
+    """A sample lost on the way (here: ignored once by a stand-in controller) is re-published."""
+    from collections import Counter
+
+    from sensor_msgs.msg import Imu
+
+    bag, _ = _record(tmp_path, 'lqr', seed=0, duration_s=0.1)
+    with ros_context() as (ctx, ex):
+        probe = Probe(ctx)
+        seen = Counter()
+        answer = probe.publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
+
+        def on_imu(msg):
+            key = stamp_ns(msg.header)
+            seen[key] += 1
+            if seen[key] == 2:     # the first copy of every stamp is "lost"
+                answer.publish(make_wrench(key, 0.0))
+
+        probe.node.create_subscription(Imu, 'imu/data_raw', on_imu, 10)
+        ex.add_node(probe.node)
+        player = BagPlayer(bag, ['imu/data_raw'], context=ctx, lockstep='wheel_torque_cmd')
+        ex.add_node(player.node)
+
+        def spin(timeout_s):
+            ex.spin_once(timeout_sec=timeout_s)
+
+        assert player.wait_for_subscribers(spin, 10.0)
+        player.play(spin, answer_timeout_s=5.0)
+        ex.remove_node(player.node)
+        player.close()
+    assert player.timeouts == 0
+    assert player.resends >= len(seen) == 11
+    assert all(n >= 2 for n in seen.values())
