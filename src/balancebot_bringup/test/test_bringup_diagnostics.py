@@ -296,3 +296,23 @@ def test_tuner_diagnostics_carry_its_state():
         tuner._publish({'state': 'failed', 'message': 'graph lost'})
         assert spin_until(ex, lambda: _latest(diags, name).level == DiagnosticStatus.ERROR)
         assert _latest(diags, name).message == 'failed: graph lost'
+
+
+@pytest.mark.parametrize('value', [math.nan, math.inf])
+def test_plant_ignores_a_non_finite_command(value):
+    from balancebot_sim.plant_node import PlantNode
+
+    with ros_context() as (ctx, ex):
+        probe = Probe(ctx)
+        raw = probe.listen(Imu, 'imu/data_raw')
+        cmd = probe.publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
+        ex.add_node(probe.node)
+        plant = PlantNode(context=ctx, parameter_overrides=_params(duration_s=0.05))
+        ex.add_node(plant)
+        assert spin_until(ex, lambda: raw and cmd.get_subscription_count() > 0)
+        cmd.publish(make_wrench(0, value))
+        spin_for(ex, 0.3)
+        assert plant._sim.k == 0                    # not stepped on a non-finite torque
+        cmd.publish(make_wrench(0, 0.1))
+        assert spin_until(ex, lambda: plant._sim.k == 1)
+        assert plant._sim.applied_torque_nm == pytest.approx(0.1)
