@@ -420,8 +420,9 @@ def plot_figures(result: Mapping[str, Any], out_dir: Path) -> list[str]:
         ax = axes[0, j]
         image = ax.imshow(data, origin='lower', vmin=0.0, vmax=vmax, cmap='viridis')
         for (a, b), v in np.ndenumerate(data):
-            ax.text(b, a, 'fell' if not math.isfinite(v) else f'{v:.1f}', ha='center',
-                    va='center', fontsize=6, color='w')
+            fell = not math.isfinite(v)
+            ax.text(b, a, 'fell' if fell else f'{v:.1f}', ha='center', va='center',
+                    fontsize=7, color='red' if fell else 'w')
         ax.set_xticks(range(len(factors)), [f'{f:g}' for f in factors], fontsize=7)
         ax.set_yticks(range(len(factors)), [f'{f:g}' for f in factors], fontsize=7)
         ax.set_xlabel('CoM distance x')
