@@ -218,7 +218,9 @@ class BagPlayer:
 
 def build_parser() -> argparse.ArgumentParser:
     """CLI of ``play`` (the options of ``ros2 bag play`` it supports, plus ``--lockstep``)."""
-    ap = argparse.ArgumentParser(
+    from balancebot_node_helpers import cli
+
+    ap = cli.ArgumentParser(
         prog='play', description='Publish the topics of a rosbag2 (pip-only ros2 bag play).')
     ap.add_argument('bag', help='bag directory')
     ap.add_argument('--topics', nargs='+', default=None,
@@ -242,20 +244,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.utilities import remove_ros_args
 
+    from balancebot_node_helpers import cli
+
     full = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(remove_ros_args(['play', *full])[1:])
     if not args.rate >= 0.0 or args.delay < 0.0 or args.answer_timeout <= 0.0:
-        print('play: --rate and --delay must be >= 0 and --answer-timeout > 0', file=sys.stderr)
-        return 2
+        return cli.fail('play', f'--rate ({args.rate}) and --delay ({args.delay}) must be >= 0 '
+                        f'and --answer-timeout ({args.answer_timeout}) > 0')
     rclpy.init(args=['play', *full])
     player = None
     executor = SingleThreadedExecutor()
     try:
         try:
             player = BagPlayer(args.bag, args.topics, clock=args.clock, lockstep=args.lockstep)
-        except (PlayError, RecorderError) as exc:
-            print(f'play: {exc}', file=sys.stderr)
-            return 2
+        except (PlayError, RecorderError, OSError) as exc:
+            return cli.fail('play', exc)
         executor.add_node(player.node)
 
         def spin(timeout_s: float) -> None:

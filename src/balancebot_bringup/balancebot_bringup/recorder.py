@@ -302,7 +302,9 @@ def bag_summary(path: Path | str) -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     """CLI of ``record`` (the options of ``ros2 bag record`` it supports)."""
-    ap = argparse.ArgumentParser(
+    from balancebot_node_helpers import cli
+
+    ap = cli.ArgumentParser(
         prog='record', description='Record topics to a rosbag2 (pip-only ros2 bag record). '
         'Without topics and -a: the graph topics. --ros-args (remaps, __ns) apply to the '
         'recorder node: relative topic names resolve in its namespace.')
@@ -328,6 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
 
     from balancebot_bringup.graph import GRAPH_TOPICS
+    from balancebot_node_helpers import cli
 
     full = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(remove_ros_args(['record', *full])[1:])
@@ -336,17 +339,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         topics = list(GRAPH_TOPICS)
     output = args.output or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
     if args.duration is not None and not args.duration > 0.0:
-        print(f'record: --duration must be > 0, got {args.duration}', file=sys.stderr)
-        return 2
+        return cli.fail('record', f'--duration must be > 0, got {args.duration}')
     rclpy.init(args=['record', *full])
     rec = None
     try:
         try:
             rec = BagRecorder(output, topics, storage=args.storage, timestamps=args.timestamps,
                               all_topics=args.all)
-        except RecorderError as exc:
-            print(f'record: {exc}', file=sys.stderr)
-            return 2
+        except (RecorderError, OSError) as exc:
+            return cli.fail('record', exc)
         end = None if args.duration is None else time.monotonic() + args.duration
         next_poll = 0.0
         while end is None or time.monotonic() < end:
