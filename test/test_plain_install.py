@@ -77,6 +77,8 @@ class Plain:
              '--install-base', str(self.prefix), '--event-handlers', 'console_direct-'],
             cwd=root, env=base, capture_output=True, text=True, timeout=900, check=False)
         assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+        # e.g. a data folder installed as an unlisted package (a future setuptools drops it)
+        assert 'SetuptoolsDeprecationWarning' not in build.stdout + build.stderr
         dump = subprocess.run(
             ['bash', '-c', f'set +u; . "{self.prefix}/setup.bash" && env -0'], env=base,
             capture_output=True, check=True, timeout=60)

@@ -64,6 +64,7 @@ UPWARD_TEST_IMPORTS = {
     ('balancebot_control', 'test_classical_lqr.py'): {'balancebot_tuner'},
     ('balancebot_control', 'test_classical_pid.py'): {'balancebot_tuner'},
     ('balancebot_control', 'test_fuzzy_controllers.py'): {'balancebot_tuner'},
+    ('balancebot_control', 'test_batch_control_episodes.py'): {'balancebot_tuner'},
     ('balancebot_bridge', 'test_bridge_firmware.py'): {'balancebot_bringup'},
     ('balancebot_bridge', 'test_bridge_simavr.py'): {'balancebot_bringup'},
     ('balancebot_bridge', 'test_bridge_node.py'): {'balancebot_bringup'},

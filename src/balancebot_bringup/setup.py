@@ -23,8 +23,6 @@ setup(
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
-    package_data={PACKAGE: ['scenarios/*.yaml', 'data/*']},
-    include_package_data=True,
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='balancebot developers',

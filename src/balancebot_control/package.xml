@@ -27,10 +27,10 @@
        requirements.txt pins them):
        * skfuzzy (PyPI `scikit-fuzzy`): test_fuzzy_cores.py checks the membership functions
          against it.
-       * balancebot_tuner: test_classical_lqr.py, test_classical_pid.py and
-         test_fuzzy_controllers.py run episodes with
-         its runner; it depends on this package, so a test_depend would make a cycle (colcon
-         orders by test dependencies too). Run them in a workspace with the tuner built. -->
+       * balancebot_tuner: test_classical_lqr.py, test_classical_pid.py,
+         test_fuzzy_controllers.py and test_batch_control_episodes.py run episodes with its
+         runner; it depends on this package, so a test_depend would make a cycle (colcon orders
+         by test dependencies too). Run them in a workspace with the tuner built. -->
 
   <export>
     <build_type>ament_python</build_type>

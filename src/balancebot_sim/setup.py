@@ -16,15 +16,14 @@ def _description() -> str:
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    # scenarios/ holds YAML files only: a data package, found through the module's __file__.
+    packages=[*find_packages(exclude=['test']), PACKAGE + '.scenarios'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
-        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
-    package_data={PACKAGE: ['scenarios/*.yaml', 'data/*']},
-    include_package_data=True,
+    package_data={PACKAGE + '.scenarios': ['*.yaml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='balancebot developers',
