@@ -16,7 +16,9 @@ Table 1 box):
   evaluation engine with ``engine='batch'`` and ``--workers`` processes (one big batch each),
   against ``serial_episodes_per_s`` (the scalar engine in one process, the issue-12 baseline),
   their ratio, the time for 1000 episodes at that rate, and the peak resident memory of the
-  parent and of the worker processes.
+  parent and of the worker processes. The same throughputs per CPU second (``*_per_cpu_s``: this
+  process's CPU time for the serial pass, the exited workers' for the batched one, warm-up
+  included) are less sensitive to other jobs on the machine; their ratio is per core.
 Wall-clock numbers depend on the machine's load (2 shared cores here); ratios are taken within
 the same run.
 """
@@ -98,11 +100,13 @@ def batched_pass(scenario, controller: str, cand: np.ndarray, seeds: list[int], 
             for eta in cand for seed in seeds]
     serial_jobs = jobs[:n_serial]
     t0 = time.perf_counter()
+    c0 = time.process_time()
     scalar = []
     for job in serial_jobs:        # the scalar engine's path (episode_cost: no telemetry)
         ctrl = _NoTelemetry(make_controller(controller, job.scenario, **job.controller_options))
         scalar.append(run_episode(job.scenario, ctrl, seed=job.seed))
     t_serial = time.perf_counter() - t0
+    cpu_serial = time.process_time() - c0
     batched = run_batch(serial_jobs)
     diff = 0.0
     for a, b in zip(scalar, batched, strict=True):
@@ -114,6 +118,7 @@ def batched_pass(scenario, controller: str, cand: np.ndarray, seeds: list[int], 
     lower, upper = Bounds().arrays()
     n_cand = -(-n_batch // len(seeds))            # distinct candidates: no episode is cached
     big = lower + np.random.default_rng(1).random((n_cand, 3)) * (upper - lower)
+    children0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     with EvaluationEngine([scenario], seeds, controller=controller, workers=workers,
                           engine='batch') as eng:
         eng.evaluate_episodes(big[:1])                        # pool start-up, worker warm-up
@@ -122,11 +127,19 @@ def batched_pass(scenario, controller: str, cand: np.ndarray, seeds: list[int], 
         eng.evaluate_episodes(big)
         t_batch = time.perf_counter() - t0
         n_done = eng.episodes_run - len(seeds)
+    children1 = resource.getrusage(resource.RUSAGE_CHILDREN)   # the pool's workers, exited
+    cpu_batch = (children1.ru_utime + children1.ru_stime
+                 - children0.ru_utime - children0.ru_stime)
     serial_eps = len(serial_jobs) / t_serial
     batched_eps = n_done / t_batch
+    serial_cpu_eps = len(serial_jobs) / cpu_serial
+    batched_cpu_eps = eng.episodes_run / cpu_batch if cpu_batch > 0 else float('nan')
     return {'serial_episodes_per_s': round(serial_eps, 3),
             'batched_episodes_per_s': round(batched_eps, 3),
             'batched_vs_serial_ratio': round(batched_eps / serial_eps, 2),
+            'serial_episodes_per_cpu_s': round(serial_cpu_eps, 3),
+            'batched_episodes_per_cpu_s': round(batched_cpu_eps, 3),
+            'batched_vs_serial_ratio_cpu': round(batched_cpu_eps / serial_cpu_eps, 2),
             'max_abs_diff': diff, 'batched_episodes': n_done,
             'batched_wall_s': round(t_batch, 3),
             'seconds_per_1000_episodes_batched': round(1000.0 / batched_eps, 2),
