@@ -293,6 +293,22 @@ LAUNCH_ARGUMENTS = {
 }
 
 
+#: What a replay publishes into the controllers-only graph (source none): the raw sensor streams.
+REPLAY_TOPICS = ('/imu/data_raw', '/joint_states')
+
+
+def bag_play_command(bag: str, config: GraphConfig) -> list[str]:
+    """``ros2 bag play`` of ``bag``'s sensor streams with ``--clock`` (launch ``play:=``).
+
+    Only into the controllers-only graph: a plant or bridge would publish the same topics.
+    """
+    if config.source != 'none':
+        msg = (f'play: a bag replays into the controllers-only graph (source none), got source '
+               f'{config.source!r}')
+        raise GraphError(msg)
+    return ['ros2', 'bag', 'play', bag, '--clock', '--topics', *REPLAY_TOPICS]
+
+
 def tuner_graph_config(config: GraphConfig) -> GraphConfig:
     """``config`` made ready for the tuner node: fuzzy branches, lockstep, plant waits for reset.
 

@@ -11,6 +11,7 @@ bag's ``/imu/data_raw`` and ``/joint_states`` into the controllers-only graph wi
 
 from balancebot_bringup.graph import (
     LAUNCH_ARGUMENTS,
+    bag_play_command,
     build_graph,
     config_from_launch_values,
     launch_node_kwargs,
@@ -24,8 +25,6 @@ from launch_ros.actions import Node
 
 DEFAULTS = {'source': '', 'mode': '', 'controller': '', 'scenario': '', 'seed': '', 'port': '',
             'record': '', 'tuner': 'false', 'play': ''}
-#: What a replay plays into the controllers-only graph (source none).
-REPLAY_TOPICS = ['/imu/data_raw', '/joint_states']
 
 
 def _nodes(context, *args, **kwargs):
@@ -45,13 +44,8 @@ def _nodes(context, *args, **kwargs):
             cmd=['ros2', 'bag', 'record', '-s', 'mcap', '-o', values['record'], *topics],
             output='screen'))
     if values.get('play'):
-        if config.source != 'none':
-            msg = ('play:= replays into the controllers-only graph: set source:=none, got '
-                   f'{config.source!r}')
-            raise ValueError(msg)
-        actions.append(ExecuteProcess(
-            cmd=['ros2', 'bag', 'play', values['play'], '--clock', '--topics', *REPLAY_TOPICS],
-            output='screen'))
+        actions.append(ExecuteProcess(cmd=bag_play_command(values['play'], config),
+                                      output='screen'))
     return actions
 
 

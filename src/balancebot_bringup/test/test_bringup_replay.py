@@ -9,7 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import rclpy  # noqa: F401  (a hard requirement: a missing rclpy fails, never skips)
-from balancebot_bringup.graph import GraphConfig, GraphError, build_graph, recorded_topics
+from balancebot_bringup.graph import (
+    GraphConfig,
+    GraphError,
+    bag_play_command,
+    build_graph,
+    recorded_topics,
+)
 from balancebot_bringup.play import BagPlayer, PlayError
 from balancebot_bringup.recorder import read_bag
 from balancebot_bringup.runners import OneProcessRunner, run_graph
@@ -115,6 +121,11 @@ def test_controllers_only_graph_description():
         'imu/data_raw', 'imu/data', 'joint_states', 'u_theta', 'u_x', 'wheel_torque_cmd']
     with pytest.raises(GraphError, match='source must be one of'):
         GraphConfig(source='bag').check()
+    # launch play:=<bag> (full ROS 2): the sensor streams with --clock, only without a plant.
+    assert bag_play_command('b', GraphConfig(source='none')) == [
+        'ros2', 'bag', 'play', 'b', '--clock', '--topics', '/imu/data_raw', '/joint_states']
+    with pytest.raises(GraphError, match='controllers-only'):
+        bag_play_command('b', GraphConfig(source='sim'))
 
 
 def test_player_errors_name_the_bag_and_topic(tmp_path):
