@@ -13,6 +13,8 @@ serial_bridge:
     imu_axis_map: [1, 2, 3]       # body x, y, z = chip +X, +Y, +Z
     encoder_counts_per_rev: 2200  # 11-pulse Hall x4 edges x 1:50 gearbox
     frame_id: imu_link
+    gyro_noise_std_radps: 0.03    # imu/data_raw covariances = std^2 (the paper's sensor noise;
+    accel_noise_std_mps2: 0.294   # measure your board at rest and set them)
     reset_wait_s: 2.0             # Mega bootloader after the DTR reset (~1.6 s)
     reconnect_period_s: 1.0
     link_timeout_s: 0.5
