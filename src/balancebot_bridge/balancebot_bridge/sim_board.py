@@ -30,7 +30,6 @@ disappears and comes back under the same symlink).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import errno
@@ -227,8 +226,13 @@ class SimBoard:
         tmp = self.link_path.with_name(self.link_path.name + '.tmp')
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
-        tmp.symlink_to(os.ttyname(slave))
-        tmp.replace(self.link_path)
+        try:
+            tmp.symlink_to(os.ttyname(slave))
+            tmp.replace(self.link_path)
+        except OSError as exc:   # e.g. the link's folder does not exist: no pty left open
+            self._close_pty()
+            msg = f'cannot create the port link {self.link_path}: {exc.strerror or exc}'
+            raise SimBoardError(msg) from exc
         self.decoder.reset()
         self._plugged = True
 
@@ -590,26 +594,33 @@ class SimBoard:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI: run a simulated board on a pty until Ctrl-C (prints the port to open)."""
-    from balancebot_sim.scenario import load_scenario
+    """CLI: run a simulated board on a pty until Ctrl-C (prints the port); 2 on an error."""
+    from balancebot_sim.scenario import ScenarioError, load_scenario
 
-    parser = argparse.ArgumentParser(description='simulated balancebot board on a pty')
+    from balancebot_node_helpers import cli
+
+    parser = cli.ArgumentParser(prog='sim_board',
+                                description='simulated balancebot board on a pty')
     parser.add_argument('--scenario', default='case1')
     parser.add_argument('--mode', default='realtime', choices=('realtime', 'lockstep'))
     parser.add_argument('--link', default=None, help='symlink path for the pty slave')
     args = parser.parse_args(argv)
-    board = SimBoard(load_scenario(args.scenario), mode=args.mode, link_path=args.link,
-                     max_steps=sys.maxsize)
-    board.start()
-    print(f'simulated board on {board.port} ({args.mode}); Ctrl-C to stop', flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        board.stop()
-    return 0
+
+    def body() -> int:
+        board = SimBoard(load_scenario(args.scenario), mode=args.mode, link_path=args.link,
+                         max_steps=sys.maxsize)
+        board.start()
+        print(f'simulated board on {board.port} ({args.mode}); Ctrl-C to stop', flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            board.stop()
+        return 0
+
+    return cli.run_cli('sim_board', body, (SimBoardError, ScenarioError))
 
 
 if __name__ == '__main__':
