@@ -231,11 +231,11 @@ class BatchSimulator:
         self.k = 0
         self.t_s = np.zeros(n_rows)
         self.applied_torque_nm = np.zeros(n_rows)
-        self.body_torque_nm, self.body_force_n = self._load_at(self.t_s)
+        self._body = self._load_at(self.t_s)
         self.fallen = np.abs(self.theta) > self._r['fall_limit']
         self.fall_time_s = np.where(self.fallen, 0.0, np.nan)
         self._prev_angle: Array | None = None
-        x_dd, th_dd = self._accelerations(0.0, self.body_torque_nm, self.body_force_n)
+        x_dd, th_dd = self._accelerations(0.0, *self._body)
         self.sample = self._measure(x_dd, th_dd, z0)
         return self.sample
 
@@ -261,6 +261,16 @@ class BatchSimulator:
     def theta_dot(self) -> Array:
         """Pitch rate (B,), rad/s (a view)."""
         return self._vw[1]
+
+    @property
+    def body_torque_nm(self) -> Array:
+        """Disturbance torque of the last period (B,), N*m (at t = 0: the load at t = 0)."""
+        return np.broadcast_to(self._body[0], (self.size,))
+
+    @property
+    def body_force_n(self) -> Array:
+        """Disturbance force of the last period (B,), N (gusts included)."""
+        return np.broadcast_to(self._body[1], (self.size,))
 
     # ------------------------------------------------------------------ models
     def _load_at(self, t: Array) -> tuple[Array, Array]:
@@ -301,7 +311,7 @@ class BatchSimulator:
         r = self._r
         tau = cmd
         if self._any_motor:
-            duty = np.clip(cmd / r['full_duty'], -1.0, 1.0)
+            duty = np.minimum(np.maximum(cmd / r['full_duty'], -1.0), 1.0)
             duty = np.where(r['pwm_on'] > 0.0, np.rint(duty * r['pwm']) / r['pwm'], duty)
             voltage = np.copysign(r['v_eff'], duty)
             current = (voltage - r['k_m'] * w_rel) / r['r_ohm']
@@ -309,7 +319,7 @@ class BatchSimulator:
             motor = np.where(duty == 0.0, 0.0, motor)
             tau = motor if self._all_motor else np.where(r['motor'] > 0.0, motor, cmd)
         lim = r['lim']
-        tau = np.clip(tau, -lim, lim)
+        tau = np.minimum(np.maximum(tau, -lim), lim)
         dz = r['dz']
         return np.where(tau > dz, tau - dz, np.where(tau < -dz, tau + dz, 0.0))
 
@@ -337,7 +347,7 @@ class BatchSimulator:
         return acc[0], acc[1]
 
     def _quantize(self, value: Array, lsb: Array) -> tuple[Array, Array]:
-        raw = np.clip(np.rint(value * lsb), INT16_MIN, INT16_MAX)
+        raw = np.minimum(np.maximum(np.rint(value * lsb), INT16_MIN), INT16_MAX)
         if self._q_none:
             return value, raw
         out = raw / lsb
@@ -448,8 +458,7 @@ class BatchSimulator:
         self.k += 1
         self.t_s = self.k * ts
         self.applied_torque_nm = tau
-        self.body_torque_nm = np.broadcast_to(torque, (self.size,))
-        self.body_force_n = np.broadcast_to(force, (self.size,))
+        self._body = (torque, force)
         new_fall = np.abs(self.theta) > r['fall_limit']
         if new_fall.any():
             first = new_fall & ~self.fallen
@@ -521,6 +530,7 @@ class BatchSimulator:
         if idx.ndim != 1 or (idx.size and (idx.min() < 0 or idx.max() >= self.size)):
             msg = f'keep() rows must be a 1-D index into [0, {self.size}), got {index!r}'
             raise BatchSimulatorError(msg)
+        self._body = (self.body_torque_nm[idx], self.body_force_n[idx])
         self._r = {k: v[idx] for k, v in self._r.items()}
         self._dist = {k: v[:, idx] for k, v in self._dist.items()}
         self._bias = self._bias[:, idx]
@@ -538,8 +548,7 @@ class BatchSimulator:
         self._ca = self._ca[:, idx]
         self._h_pair = tuple(hp[:, idx] for hp in self._h_pair)
         self._sin_t, self._cos_t = self._sin_t[idx], self._cos_t[idx]
-        for name in ('t_s', 'applied_torque_nm', 'body_torque_nm', 'body_force_n', 'fallen',
-                     'fall_time_s'):
+        for name in ('t_s', 'applied_torque_nm', 'fallen', 'fall_time_s'):
             setattr(self, name, getattr(self, name)[idx])
         if self._prev_angle is not None:
             self._prev_angle = self._prev_angle[idx]
