@@ -182,12 +182,13 @@ def main() -> int:
                         controller_options=eta_options(eta))
     t_recorded = time.perf_counter() - t0
 
-    with EvaluationEngine([scenario], seeds, controller=args.controller, workers=1) as eng:
+    with EvaluationEngine([scenario], seeds, controller=args.controller, workers=1,
+                          engine='scalar') as eng:
         t0 = time.perf_counter()
         serial = eng.evaluate_episodes(cand)
         t_serial = time.perf_counter() - t0
     with EvaluationEngine([scenario], seeds, controller=args.controller,
-                          workers=args.workers) as eng:
+                          workers=args.workers, engine='scalar') as eng:
         t0 = time.perf_counter()
         parallel = eng.evaluate_episodes(cand)
         t_parallel_cold = time.perf_counter() - t0             # includes pool start-up
