@@ -38,6 +38,7 @@ from balancebot_node_helpers.node_main import (
     EXECUTORS,
     ExecutorChoiceError,
     executor_kind,
+    spin_slice,
     spin_until,
 )
 from balancebot_node_helpers.node_main import make_executor as _make_executor
@@ -374,7 +375,8 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
         t_start = time.perf_counter()
         end = time.monotonic() + (duration_s if duration_s is not None else timeout_s)
         while time.monotonic() < end:
-            spin.spin_once(timeout_sec=0.05)
+            # EventsExecutor: every callback of the slice, then the checks (not one per call).
+            spin_slice(spin, 0.05)
             if config.source == 'sim' and duration_s is None and monitor.finished():
                 break
             died = graph.dead()

@@ -3,7 +3,8 @@
 Joining an episode the plant already runs (autostart), the graph may still be matching its
 endpoints (sample 0 answered ~3 s after the node names appear, measured): until the first
 command the allowance is ``startup_timeout_s``, afterwards ``stall_timeout_s`` again.
-A timer on the runner's own executor stands in for the plant and the fusion node.
+A timer on the runner's own executor stands in for the plant and the fusion node; every test
+runs on both executors (EventsExecutor, SingleThreadedExecutor).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import time
 
 import pytest
 import rclpy
+from balancebot_node_helpers.node_main import EXECUTORS, make_executor
 from balancebot_tuner.graph_evaluation import (
     GraphEpisodeRunner,
     GraphEvaluationError,
@@ -21,15 +23,14 @@ from balancebot_tuner.graph_evaluation import (
 STALL_S = 0.3
 
 
-@pytest.fixture
-def runner():
+@pytest.fixture(params=EXECUTORS)
+def runner(request):
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
 
     ctx = Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node('stall_test_runner', context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
+    executor = make_executor(ctx, request.param)
     executor.add_node(node)
     settings = TuneSettings(stall_timeout_s=STALL_S, startup_timeout_s=30.0).check()
     try:

@@ -2,7 +2,10 @@
 
 One graph (plant, imu_filter, tilt_dflc, wheel_dflc, fusion; one process each, lockstep, case1
 shortened to 1 s = 100 steps so that the tier stays short on 2 cores) is shared by the tests of
-this module; the tuner node runs in the test process with a client probe in one executor.
+this module; the tuner node runs in the test process with a client probe in one executor. Every
+process spins rclpy's EventsExecutor (the default); the J-identity run is repeated on the old
+SingleThreadedExecutor path (``BALANCEBOT_EXECUTOR=single`` for the graph processes, the test
+executor and the tuner's worker) on a graph of its own.
 """
 
 from __future__ import annotations
@@ -18,8 +21,11 @@ import rclpy
 from balancebot_bringup.graph import GraphConfig, build_graph
 from balancebot_bringup.runners import MultiProcessRunner, wait_for_nodes
 from balancebot_bringup.testing import Probe, spin_until
+from balancebot_node_helpers.node_main import EXECUTOR_ENV, EXECUTORS
 from balancebot_tuner.graph_evaluation import TuneSettings, run_tuning
 from balancebot_tuner.tuner_node import TunerNode
+
+from balancebot_node_helpers import node_main
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -28,18 +34,23 @@ SEED = 0
 
 
 @contextmanager
-def running_graph(log_dir, scenario='case1', autostart=False, **tuner_parameters):
-    """Multi-process graph (plant autostart off by default) + in-process tuner node and probe."""
+def running_graph(log_dir, scenario='case1', autostart=False, executor_kind=None,
+                  **tuner_parameters):
+    """Multi-process graph (plant autostart off by default) + in-process tuner node and probe.
+
+    ``executor_kind`` (events/single; None: $BALANCEBOT_EXECUTOR) for the graph processes and
+    the test executor; the tuner's worker takes $BALANCEBOT_EXECUTOR.
+    """
+    from balancebot_node_helpers.node_main import make_executor
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     config = GraphConfig(controller='dflc', scenario=scenario, seed=SEED, duration_s=DURATION_S,
                          overrides={'plant': {'autostart': autostart}})
-    runner = MultiProcessRunner(build_graph(config), log_dir=log_dir)
+    runner = MultiProcessRunner(build_graph(config), log_dir=log_dir, executor=executor_kind)
     ctx = Context()
     rclpy.init(context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
+    executor = make_executor(ctx, executor_kind)
     probe = Probe(ctx, 'tuner_test_probe')
     executor.add_node(probe.node)
     values = {'duration_s': DURATION_S, 'seeds': [SEED], 'service_timeout_s': 2.0,
@@ -65,9 +76,19 @@ def running_graph(log_dir, scenario='case1', autostart=False, **tuner_parameters
 
 
 @pytest.fixture(scope='module')
-def graph(tmp_path_factory):
-    with running_graph(tmp_path_factory.mktemp('graph_logs')) as g:
-        yield g
+def graph(request, tmp_path_factory):
+    """The shared graph on the EventsExecutor, or (indirect param ``single``) the old path.
+
+    One instance at a time (pytest finishes a module fixture before building it with another
+    param): two graphs with the same node names must never coexist.
+    """
+    kind = getattr(request, 'param', 'events')
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(EXECUTOR_ENV, kind)        # the in-process tuner's worker executor too
+        with running_graph(tmp_path_factory.mktemp(f'graph_logs_{kind}'),
+                           executor_kind=kind) as g:
+            assert node_main.is_events_executor(g[2]) is (kind == 'events')
+            yield g
 
 
 def _call(executor, probe, name):
@@ -105,6 +126,7 @@ def _in_effect(node, eta):
     return [eta[0], 0.0, 0.0] if node == 'wheel_dflc' else list(eta)
 
 
+@pytest.mark.parametrize('graph', EXECUTORS, indirect=True)
 def test_small_run_completes_and_matches_the_offline_objective(graph, tmp_path):
     runner, _ctx, executor, probe, tuner = graph
     # Generous timeouts here: on this shared 2-core machine a 2 s service or stall timeout can
@@ -115,6 +137,7 @@ def test_small_run_completes_and_matches_the_offline_objective(graph, tmp_path):
         _small_run_matches_the_offline_objective(runner, executor, probe, tuner, tmp_path)
     finally:
         _set(tuner, service_timeout_s=2.0, stall_timeout_s=2.0)
+
 
 
 def _small_run_matches_the_offline_objective(runner, executor, probe, tuner, tmp_path):
