@@ -59,7 +59,12 @@ class HilError(RuntimeError):
     """The HIL run could not start or did not complete (the message says why)."""
 
 
-def _diagnostics_listener(context: Any) -> tuple[Any, dict[str, str]]:
+def _diagnostics_listener(context: Any, port: str) -> tuple[Any, dict[str, str]]:
+    """A node keeping the last /diagnostics status of THIS run's bridge (hardware_id = port).
+
+    /diagnostics is one global topic: another bridge on the same ROS domain (a concurrent run)
+    must not be taken for ours.
+    """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
 
@@ -69,7 +74,7 @@ def _diagnostics_listener(context: Any) -> tuple[Any, dict[str, str]]:
 
     def on_diag(msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.startswith('serial_bridge'):
+            if status.name.startswith('serial_bridge') and status.hardware_id == port:
                 latest.clear()
                 latest.update({kv.key: kv.value for kv in status.values})
                 latest['_level'] = str(int.from_bytes(status.level, 'little')
@@ -221,7 +226,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     context = Context()
     rclpy.init(context=context)
     executor = make_executor(context)   # $BALANCEBOT_EXECUTOR (events by default)
-    monitor, latest = _diagnostics_listener(context)
+    monitor, latest = _diagnostics_listener(context, board.port)
     executor.add_node(monitor)
     graph: Any = (OneProcessRunner(specs) if runner == 'one'
                   else MultiProcessRunner(specs, log_dir=log_dir))
