@@ -199,6 +199,15 @@ def test_pip_only_imports_are_explained_in_package_xml(package):
                 f'{package}/package.xml: no comment on {name}')
 
 
+def test_pip_installed_dependencies_are_pinned_in_requirements():
+    """The pip-only imports and the PyPI packages behind ``-pip`` rosdep keys are pinned."""
+    pinned = {line.split('==')[0].strip().lower()
+              for line in (SRC.parent / 'requirements.txt').read_text().splitlines()
+              if '==' in line and not line.lstrip().startswith('#')}
+    via_pip = set(PIP_ONLY.values()) | {m for m, key in ROSDEP.items() if key.endswith('-pip')}
+    assert sorted(via_pip - pinned) == []
+
+
 @pytest.mark.parametrize('package', PACKAGES)
 def test_dependencies_point_down_the_layers(package):
     tags = ('depend', 'build_depend', 'exec_depend', 'test_depend', 'build_export_depend')
