@@ -140,6 +140,7 @@ class BagRecorder:
                          cli_args=None if cli_args is None else list(cli_args))
         self.counts: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
+        self.subscriptions: dict[str, Any] = {}   # resolved name -> rclpy subscription
         self._last_ns = 0
         self._connections: dict[str, Any] = {}
         self._pending: dict[str, str] = {}       # resolved name -> requested name (type unknown)
@@ -177,9 +178,24 @@ class BagRecorder:
         self._connections[name] = conn
         self.counts[name] = 0
         stamped = is_stamped(self.typestore, msgtype)
-        self.node.create_subscription(
+        self.subscriptions[name] = self.node.create_subscription(
             ros_type, name, lambda data, n=name, s=stamped: self._on_message(n, s, data),
             sub_qos, raw=True)
+        return True
+
+    def matched(self, required: Sequence[str] = ()) -> bool:
+        """True when the subscriptions matched their publishers.
+
+        Every subscription of a topic in ``required`` (names as given to the recorder) must have
+        a publisher; every other one must have matched each publisher the ROS graph knows of.
+        """
+        wanted = {self.node.resolve_topic_name(t) for t in required}
+        for name, sub in self.subscriptions.items():
+            known = self.node.count_publishers(name)
+            if name in wanted and known == 0:
+                return False
+            if sub.get_publisher_count() < known:
+                return False
         return True
 
     def poll(self) -> list[str]:

@@ -21,6 +21,7 @@ Figures of both in docs/realtime.md (``bench/graph.py``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import signal
@@ -302,6 +303,31 @@ class MultiProcessRunner:
         self.stop()
 
 
+def start_held_plant(node: Any, executor: Any, recorder: Any, timeout_s: float,
+                     dead: Callable[[], dict[str, int]]) -> None:
+    """Call ``plant/reset`` once ``recorder`` matched the plant's and every known publisher.
+
+    The plant was started with ``autostart: false``; raises :class:`RunnerError` when the reset
+    service does not answer or a node died.
+    """
+    from std_srvs.srv import Trigger
+
+    client = node.create_client(Trigger, 'plant/reset')
+    spin_until(executor, client.service_is_ready, timeout_s)
+    # After the timeout the episode starts anyway (the bag may then miss its first samples).
+    plant_topics = [t for t in ('imu/data_raw', 'joint_states', '/clock')
+                    if node.resolve_topic_name(t) in recorder.subscriptions]
+    spin_until(executor, lambda: recorder.matched(plant_topics) or bool(dead()), timeout_s)
+    if dead():
+        msg = f'node(s) died before the episode started: {dead()}'
+        raise RunnerError(msg)
+    future = client.call_async(Trigger.Request())
+    if not spin_until(executor, future.done, timeout_s) or not future.result().success:
+        msg = 'plant/reset did not start the recorded episode'
+        raise RunnerError(msg)
+    node.destroy_client(client)
+
+
 class EpisodeMonitor:
     """A small node following the plant's latched ``plant/episode_status`` (JSON)."""
 
@@ -346,9 +372,18 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
     from balancebot_bringup.graph import recorded_topics
     from balancebot_bringup.recorder import BagRecorder
 
+    one = runner == 'one'
+    # Recording a multi-process sim graph: the plant waits for ~/reset until the recorder's
+    # subscriptions matched every publisher (best-effort sensor samples published before that are
+    # lost to the bag: the first 183 of 1001 in one measured run), see start_held_plant.
+    hold = (bag is not None and not one and config.source == 'sim'
+            and config.overrides.get('plant', {}).get('autostart', True) is not False)
+    if hold:
+        overrides = {k: dict(v) for k, v in config.overrides.items()}
+        overrides.setdefault('plant', {})['autostart'] = False
+        config = dataclasses.replace(config, overrides=overrides)
     specs = build_graph(config, extra_nodes)
     note = graph_note(config)
-    one = runner == 'one'
     graph: Any = (OneProcessRunner(specs, executor=executor) if one
                   else MultiProcessRunner(specs, log_dir=log_dir, executor=executor))
     context = Context()
@@ -372,6 +407,8 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
         else:
             graph.start(wait_ready=lambda names: wait_for_nodes(
                 monitor.node, spin, names, 60.0, graph.dead))
+            if hold:
+                start_held_plant(monitor.node, spin, recorder, 60.0, graph.dead)
         t_start = time.perf_counter()
         end = time.monotonic() + (duration_s if duration_s is not None else timeout_s)
         while time.monotonic() < end:

@@ -169,3 +169,15 @@ def test_lockstep_player_resends_an_unanswered_stamp(tmp_path):
     assert player.timeouts == 0
     assert player.resends >= len(seen) == 11
     assert all(n >= 2 for n in seen.values())
+
+
+def test_a_multi_process_recording_holds_every_sensor_sample(tmp_path):
+    """run_graph --runner multi --record: the plant starts once the recorder matched it."""
+    bag = tmp_path / 'bag'
+    result = run_graph(GraphConfig(controller='lqr', seed=1, duration_s=0.5), runner='multi',
+                       bag=bag, timeout_s=180.0)
+    assert result['status']['state'] == 'finished' and result['status']['episode'] == 1
+    msgs = read_bag(bag, SENSORS)
+    for topic in ('/imu/data_raw', '/joint_states'):
+        assert {stamp_ns(m.header) for _t, m in msgs[topic]} == {
+            k * 10_000_000 for k in range(51)}, topic
