@@ -12,6 +12,7 @@ from balancebot_tuner.batch_episode import EpisodeJob, LoopBatchController, as_j
 from balancebot_tuner.episode import EpisodeError, run_episode
 
 from balancebot_control import lqr
+from balancebot_tuner import batch_episode
 
 TOL = 1e-9
 FIELDS = ('t_s', 'state', 'estimate', 'torque_cmd_nm', 'torque_applied_nm', 'final_state',
@@ -144,6 +145,16 @@ def test_lqr_is_designed_on_the_design_plant(monkeypatch, scenarios, runner):
     else:
         run_episode(design, 'lqr', 4, plant_scenario=true)
     assert seen == [dataclasses.replace(design, seed=4)]
+
+
+@pytest.mark.parametrize('controller', ['pid', 'dflc-literal', 'mjaya-dflc'])
+def test_loop_adapter_matches_scalar(monkeypatch, scenarios, controller):
+    """Controllers without a batched implementation go through their scalar compute per row."""
+    monkeypatch.setattr(batch_episode, '_batch_controller', LoopBatchController)
+    jobs = _jobs(scenarios, controller, (2,))
+    for job, traj in zip(jobs, run_batch(jobs), strict=True):
+        assert_same(traj, run_episode(job.scenario, controller, job.seed,
+                                      plant_scenario=job.plant_scenario))
 
 
 def test_loop_adapter_keep_and_bad_jobs(scenarios):
