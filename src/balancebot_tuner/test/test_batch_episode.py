@@ -85,6 +85,8 @@ def test_falls_mid_batch_and_mixed_order(scenarios):
                                {'q': [3.0, 30.0, 1000.0, 3.0]}))
     jobs.append(EpisodeJob(load_scenario('case1', {'initial_state.theta_deg': 50.0}),
                            'lqr', 2))                     # fallen at reset: one row
+    jobs.append(EpisodeJob(load_scenario('case1', {'duration_s': 1.0, 'sample_time_s': 0.005,
+                                                   'rk4_substeps': 2}), 'lqr', 1))
     out = run_batch(jobs, max_batch=3)                    # several batches per controller
     falls = [t.fall_time_s for t in out if t.fallen]
     assert len(falls) >= 4
@@ -92,7 +94,8 @@ def test_falls_mid_batch_and_mixed_order(scenarios):
     for job, traj in zip(jobs, out, strict=True):
         assert_same(traj, run_episode(job.scenario, job.controller, job.seed,
                                       dict(job.controller_options or {})))
-    assert len(out[-1]) == 1 and out[-1].fallen
+    assert len(out[-2]) == 1 and out[-2].fallen
+    assert len(out[-1]) == 200                            # other Ts and sub-steps in the batch
 
 
 def test_estimator_options_batched_and_fallback(scenarios):
