@@ -13,6 +13,8 @@ scenario, controller, duration), so the ratios hold on a loaded machine:
   the episode outcome (finished/fallen), command timeouts and whether the plant kept to the wall
   clock (k periods took at least (k - 1) Ts). A real-time fall is reported here, never accepted
   by a test (the real-time e2e test moved here).
+* ``ratios``: events over single per run, and each lockstep RTF over the core runner's RTF of
+  the same run (the share of the machine left after the graph overhead: less load-dependent);
 * ``load_1min``: ``os.getloadavg()`` before and after (2 cores here: above 2 the graph shares
   them), and the issue targets (p99 <= 2 ms real time multi-process, RTF >= 8 lockstep
   multi-process, >= 20 one process) with met / not met.
@@ -141,6 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     out['core_after'] = core_speed(args.controller, args.scenario, args.duration)
     out['load_1min_after'] = os.getloadavg()[0]
     out['ratios'] = compare(out, args.executors)
+    # Load-independent reading: the lockstep graph's RTF as a fraction of the core runner's in
+    # the same run (mean of before/after), i.e. how much of the machine the graph overhead eats.
+    core = 0.5 * (out['core']['real_time_factor'] + out['core_after']['real_time_factor'])
+    for runner in ('one', 'multi'):
+        for ex, r in out[f'lockstep_{runner}'].items():
+            out['ratios'][f'lockstep_{runner}_{ex}_rtf_over_core'] = _ratio(
+                r['real_time_factor'], core)
     out['targets'] = targets(out)
     if args.json:
         print(json.dumps(out, indent=2))

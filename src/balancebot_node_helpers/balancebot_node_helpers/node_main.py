@@ -135,8 +135,10 @@ def spin_slice(executor: Any, seconds: float) -> None:
     """Dispatch callbacks for up to ``seconds`` (finite): the throughput loop of a runner.
 
     EventsExecutor: every event of the slice (``spin_until_future_complete`` on a future that
-    never completes; see :func:`spin_forever` for why never without a timeout); any other
-    executor: ``spin_once(seconds)`` (at most one callback).
+    never completes; see :func:`spin_forever` for why never without a timeout); it returns at
+    the first moment after the deadline with no event queued, so a flat-out lockstep graph in
+    the same executor keeps it until the graph is quiet. Any other executor:
+    ``spin_once(seconds)`` (at most one callback).
     """
     if is_events_executor(executor):
         from rclpy.task import Future

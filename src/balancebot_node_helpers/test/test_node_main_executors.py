@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pytest
 import rclpy
-from balancebot_node_helpers import node_main
 from rclpy.context import Context
 from rclpy.node import Node
+
+from balancebot_node_helpers import node_main
 
 PROBE = Path(__file__).with_name('spin_probe_node.py')
 
@@ -55,9 +56,9 @@ def test_executor_choice_from_argument_environment_and_default(monkeypatch):
     assert node_main.executor_kind() == 'single'
     assert node_main.executor_kind('events') == 'events'      # the argument wins
     monkeypatch.setenv(node_main.EXECUTOR_ENV, 'multi')
-    with pytest.raises(node_main.ExecutorChoiceError, match="BALANCEBOT_EXECUTOR.*'multi'"):
+    with pytest.raises(node_main.ExecutorChoiceError, match=r"BALANCEBOT_EXECUTOR.*'multi'"):
         node_main.executor_kind()
-    with pytest.raises(node_main.ExecutorChoiceError, match="executor must be one of.*'fast'"):
+    with pytest.raises(node_main.ExecutorChoiceError, match=r"executor must be one of.*'fast'"):
         node_main.executor_kind('fast')
 
 
