@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from balancebot_control.batch_control import RowBatch
+from balancebot_control.batch_control import RowBatch, clip
 from balancebot_control.lqr import LQRController
 from balancebot_control.pid import PIDController
 
@@ -36,7 +36,7 @@ def _integrate(state: Array, increment: Array, wound_up: Array, *, ki: Array,
     if not active.any():
         return state
     i_lim = limit / np.where(ki > 0.0, ki, 1.0)
-    return np.where(active, np.clip(state + increment, -i_lim, i_lim), state)
+    return np.where(active, clip(state + increment, -i_lim, i_lim), state)
 
 
 class BatchLQR(RowBatch):
@@ -55,7 +55,7 @@ class BatchLQR(RowBatch):
         k0, k1, k2, k3 = self.gain
         u = -(k0 * (o[:, 0] - x_ref) + k1 * o[:, 1] + k2 * (o[:, 2] - theta_ref)
               + k3 * o[:, 3])
-        return np.clip(u, -self.limit, self.limit)
+        return clip(u, -self.limit, self.limit)
 
 
 class BatchPID(RowBatch):
@@ -92,7 +92,7 @@ class BatchPID(RowBatch):
         e_x = o[:, 0] - x_ref
         outer = self.kp_x * e_x + self.ki_x * self.i_x + self.kd_x * o[:, 1]
         lim_sp = self.theta_sp_max_rad
-        outer_sat = np.clip(outer, -lim_sp, lim_sp)
+        outer_sat = clip(outer, -lim_sp, lim_sp)
         self.i_x = _integrate(self.i_x, e_x * dt, (outer != outer_sat) & (e_x * outer > 0.0),
                               ki=self.ki_x, limit=lim_sp)
         theta_sp = theta_ref - outer_sat
@@ -100,7 +100,7 @@ class BatchPID(RowBatch):
         # inner loop: tilt -> torque
         e_th = o[:, 2] - theta_sp
         u = self.kp_theta * e_th + self.ki_theta * self.i_theta + self.kd_theta * o[:, 3]
-        u_sat = np.clip(u, -self.torque_limit, self.torque_limit)
+        u_sat = clip(u, -self.torque_limit, self.torque_limit)
         self.i_theta = _integrate(self.i_theta, e_th * dt, (u != u_sat) & (e_th * u > 0.0),
                                   ki=self.ki_theta, limit=self.integral_limit_nm)
         return u_sat

@@ -98,14 +98,31 @@ class RowBatch:
         if o.shape != (b, 4):
             msg = f'{type(self).__name__}: obs must have shape ({b}, 4), got {o.shape}'
             raise BatchControlError(msg)
-        out = [np.broadcast_to(np.asarray(v, dtype=float), (b,))
-               for v in (t_s, x_ref, theta_ref)]
-        bad = np.isnan(o).any(axis=1)
-        if bad.any():
-            rows = np.flatnonzero(bad).tolist()
-            msg = f'{type(self).__name__}: NaN observation in row(s) {rows}: {o[bad].tolist()}'
+        if np.isnan(o).any():
+            bad = np.isnan(o).any(axis=1)
+            msg = (f'{type(self).__name__}: NaN observation in row(s) '
+                   f'{np.flatnonzero(bad).tolist()}: {o[bad].tolist()}')
             raise BatchControlError(msg)
+        out = []
+        for label, value in (('t_s', t_s), ('x_ref', x_ref), ('theta_ref', theta_ref)):
+            v = np.asarray(value, dtype=float)
+            if v.shape != (b,):
+                if v.ndim:
+                    msg = f'{type(self).__name__}: {label} must have shape ({b},), got {v.shape}'
+                    raise BatchControlError(msg)
+                v = np.full(b, float(v))
+            out.append(v)
         return out[0], o, out[1], out[2]
+
+
+def clip(x: ArrayLike, lo: ArrayLike, hi: ArrayLike,
+         out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """``min(max(x, lo), hi)`` elementwise: the scalar paths' saturation (NaN stays NaN).
+
+    Two ufunc calls, without ``np.clip``'s Python-level wrapper (which costs more than the
+    arithmetic at these sizes).
+    """
+    return np.minimum(np.maximum(x, lo, out=out), hi, out=out)
 
 
 def make_batch_controller(controllers: Sequence[Controller]) -> BatchController | None:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from balancebot_control.batch_control import BatchControlError, RowBatch
+from balancebot_control.batch_control import BatchControlError, RowBatch, clip
 from balancebot_control.fcmac import FCMAC
 from balancebot_control.fusion import TorqueFusion
 from balancebot_control.learning import FuzzyBranch, FuzzyController, LeanReference
@@ -127,10 +127,10 @@ class BatchLearner(RowBatch):
         acc = common[users[0]]
         for q in range(1, users.shape[0]):
             acc = acc + common[users[q]]                    # (S, B), rule order
-        np.clip(w + rate_w * fbar, -self.w_max, self.w_max, out=w)
+        clip(w + rate_w * fbar, -self.w_max, self.w_max, out=w)
         g = acc * d / (s * s)
-        np.clip(self.c + rate_c * g, 0.0, 1.0, out=self.c)
-        s_new = np.clip(s + rate_sigma * g * d / s, self.sigma_min, self.sigma_max)
+        clip(self.c + rate_c * g, 0.0, 1.0, out=self.c)
+        s_new = clip(s + rate_sigma * g * d / s, self.sigma_min, self.sigma_max)
         if self.asymmetric:
             np.copyto(self.sigma_left, s_new, where=left)
             np.copyto(self.sigma_right, s_new, where=~left)
@@ -150,8 +150,9 @@ class BatchBranch(RowBatch):
             raise BatchControlError(msg)
         self.learner = BatchLearner([b.learner for b in branches])
         n = self.learner.n_inputs
-        self.lo = np.array([b.normalizer._lo for b in branches], dtype=float).T.copy()   # (n, B)
-        self.inv = np.array([b.normalizer._inv for b in branches], dtype=float).T.copy()
+        # eq 5 per row: z = clip((inputs - lo) * inv, 0, 1), (n, B)
+        self.lo = np.array([b.normalizer.offset for b in branches], dtype=float).T.copy()
+        self.inv = np.array([b.normalizer.scale for b in branches], dtype=float).T.copy()
         self.error_rate_weight = _rows([b.error_rate_weight if n > 1 else 0.0 for b in branches])
         self.sensitivity = _rows([b.output_sensitivity for b in branches])
         self.gain = _rows([b.output_gain for b in branches])
@@ -170,7 +171,7 @@ class BatchBranch(RowBatch):
 
     def step(self, inputs: Array, reference: Array) -> Array:
         """Branch torques (B,), N*m, from raw ``inputs`` (n, B) and references (B,); adapts."""
-        z = np.clip((inputs - self.lo) * self.inv, 0.0, 1.0)
+        z = clip((inputs - self.lo) * self.inv, 0.0, 1.0)
         e = reference - inputs[0]
         if self._any_lambda:
             lam = self.error_rate_weight
@@ -179,7 +180,7 @@ class BatchBranch(RowBatch):
         scale = self.sensitivity * e * gain                       # = -dE/du * G
         rates = np.where(self.adapt, self.eta * scale, 0.0)
         y = self.learner.step(z, rates[0], rates[1], rates[2])
-        u = np.clip(gain * y, -self.u_max, self.u_max)
+        u = clip(gain * y, -self.u_max, self.u_max)
         self.last_error = e
         self.last_output = u
         return u
@@ -237,13 +238,13 @@ class BatchFuzzyController(RowBatch):
         """Torques (B,), N*m (module doc); ``t_s`` is unused (the fuzzy laws are per sample)."""
         _, obs, x_ref, theta_ref = self._check_inputs(t_s, obs, x_ref, theta_ref)
         x, x_dot, theta = obs[:, 0], obs[:, 1], obs[:, 2]
-        lean = np.clip(self.lean_k_x * (x - x_ref) + self.lean_k_v * x_dot,
+        lean = clip(self.lean_k_x * (x - x_ref) + self.lean_k_v * x_dot,
                        -self.lean_max, self.lean_max)
         th_ref = np.where(self.has_lean, theta_ref - lean, theta_ref)
         u_theta = self.tilt.step(obs[:, 2:4].T, th_ref)
         u_x = self.wheel.step(obs[:, 0:2].T, x_ref)
         self.fallen |= (np.abs(theta) > self.fall_cutoff) | np.isnan(theta)
-        u = np.clip(self.alpha * u_theta + self.beta * u_x, -self.torque_limit,
+        u = clip(self.alpha * u_theta + self.beta * u_x, -self.torque_limit,
                     self.torque_limit)
         u[self.fallen] = 0.0
         return u

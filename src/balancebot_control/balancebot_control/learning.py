@@ -131,6 +131,8 @@ class FuzzyBranch:
         self.name = str(name)
         self.learner_name = learner
         self.normalizer = Normalizer(ranges)
+        self._offset = self.normalizer.offset
+        self._scale = self.normalizer.scale
         self.learner = make_learner(learner, self.normalizer.n_inputs, n_sets,
                                     w_max=_finite('w_max', w_max, positive=True),
                                     sigma_min=_finite('sigma_min', sigma_min, positive=True),
@@ -172,6 +174,7 @@ class FuzzyBranch:
         self._eta_group = {'w': checked['eta_w'], 'c': checked['eta_c'],
                            'sigma': checked['eta_sigma']}
         self._eta_flat = self.learner.eta_vector(self._eta_group)
+        self._rates = (checked['eta_w'], checked['eta_c'], checked['eta_sigma'])
 
     def set_output_gain(self, output_gain: float) -> None:
         """Output scaling ``G`` (N*m per fuzzy-output unit, > 0)."""
@@ -228,21 +231,51 @@ class FuzzyBranch:
         parameters (Section 3.6 Steps 2-4); it passes straight through the branch saturation.
         """
         values = [float(v) for v in inputs]
+        if len(values) == 2 and self.normalizer.n_inputs == 2:
+            return self.step2(values[0], values[1], float(reference))
         z = self.normalizer.normalize_floats(values)
         e = self.error(values, float(reference))
         gain = self.output_gain
         if self.adapt:
             scale = self.output_sensitivity * e * gain      # = -dE/du * G
-            eta = self._eta_group
-            y = self.learner.step_floats(z, eta['w'] * scale, eta['c'] * scale,
-                                         eta['sigma'] * scale)
+            rate_w, rate_c, rate_sigma = self._rates
+            y = self.learner.step_floats(z, rate_w * scale, rate_c * scale, rate_sigma * scale)
         else:
             y = self.learner.output_floats(z)
-        u = gain * y
-        u = min(max(u, -self.u_max), self.u_max)
+        return self._finish(gain * y, e, tuple(values))
+
+    def step2(self, y1: float, y2: float, reference: float) -> float:
+        """:meth:`step` of a two-input branch from floats (the controllers' hot path, same result).
+
+        ``y1``, ``y2``: the raw inputs (theta, theta_dot or x, x_dot; SI units).
+        """
+        if math.isnan(y1) or math.isnan(y2):                # the normalizer's error
+            self.normalizer.normalize_floats([y1, y2])
+        lo0, lo1 = self._offset
+        k0, k1 = self._scale
+        z0 = (y1 - lo0) * k0
+        z0 = 0.0 if z0 < 0.0 else 1.0 if z0 > 1.0 else z0   # eq 5
+        z1 = (y2 - lo1) * k1
+        z1 = 0.0 if z1 < 0.0 else 1.0 if z1 > 1.0 else z1
+        e = reference - y1
+        if self.error_rate_weight:
+            e -= self.error_rate_weight * y2
+        gain = self.output_gain
+        if self.adapt:
+            scale = self.output_sensitivity * e * gain      # = -dE/du * G
+            rate_w, rate_c, rate_sigma = self._rates
+            y = self.learner.step2(z0, z1, rate_w * scale, rate_c * scale, rate_sigma * scale)
+        else:
+            y = self.learner.output_floats([z0, z1])
+        return self._finish(gain * y, e, (y1, y2))
+
+    def _finish(self, u: float, e: float, values: tuple[float, ...]) -> float:
+        """Branch saturation; keeps ``e``, ``u`` and the inputs for telemetry."""
+        lim = self.u_max
+        u = lim if u > lim else -lim if u < -lim else u
         self.last_error = e
         self.last_output = u
-        self.last_inputs = tuple(values)
+        self.last_inputs = values
         return u
 
     def parameter_update(self, inputs: ArrayLike, reference: float) -> dict[str, NDArray]:
@@ -499,12 +532,15 @@ class FuzzyController:
 
     def compute(self, obs: Observation, ref: Reference) -> float:
         """Total wheel torque command, N*m (adapts both branches)."""
+        x = obs.x_m
+        x_dot = obs.x_dot_mps
+        theta = obs.theta_rad
         theta_ref = ref.theta_rad
         if self.lean is not None:
-            theta_ref = self.lean(obs.x_m, obs.x_dot_mps, ref.x_m, theta_ref)
-        u_theta = self.tilt.step((obs.theta_rad, obs.theta_dot_radps), theta_ref)
-        u_x = self.wheel.step((obs.x_m, obs.x_dot_mps), ref.x_m)
-        return self.fusion.fuse(u_theta, u_x, obs.theta_rad)
+            theta_ref = self.lean(x, x_dot, ref.x_m, theta_ref)
+        u_theta = self.tilt.step2(theta, obs.theta_dot_radps, theta_ref)
+        u_x = self.wheel.step2(x, x_dot, ref.x_m)
+        return self.fusion.fuse(u_theta, u_x, theta)
 
     def telemetry(self) -> dict[str, float]:
         """Learning parameters of both branches (+ branch errors/outputs) for the figures."""

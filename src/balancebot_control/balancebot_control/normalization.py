@@ -48,8 +48,10 @@ class Normalizer:
                 raise NormalizationError(msg)
         self.ranges: tuple[tuple[float, float], ...] = tuple(pairs)  # type: ignore[assignment]
         self.n_inputs = len(pairs)
-        self._lo = tuple(p[0] for p in pairs)
-        self._inv = tuple(1.0 / (p[1] - p[0]) for p in pairs)
+        #: ``z = (i - offset) * scale`` before clipping: ``offset = i_min``,
+        #: ``scale = 1 / (i_max - i_min)`` (per input; the hot paths inline this map)
+        self.offset: tuple[float, ...] = tuple(p[0] for p in pairs)
+        self.scale: tuple[float, ...] = tuple(1.0 / (p[1] - p[0]) for p in pairs)
 
     def normalize(self, inputs: ArrayLike) -> NDArray[np.float64]:
         """Return ``z`` in ``[0, 1]^n`` for raw ``inputs`` (n,) (eq 5); NaN is rejected."""
@@ -65,7 +67,7 @@ class Normalizer:
             msg = f'normalizer expects {self.n_inputs} inputs, got {len(inputs)}: {inputs!r}'
             raise NormalizationError(msg)
         out = []
-        for v, lo, inv in zip(inputs, self._lo, self._inv, strict=True):
+        for v, lo, inv in zip(inputs, self.offset, self.scale, strict=True):
             if math.isnan(v):
                 msg = f'normalizer input is NaN: {list(inputs)!r}'
                 raise NormalizationError(msg)
@@ -76,5 +78,5 @@ class Normalizer:
     def denormalize(self, z: ArrayLike) -> NDArray[np.float64]:
         """Inverse map of :meth:`normalize` (no clipping), for plots and prior fitting."""
         zz = np.asarray(z, dtype=float)
-        lo = np.array(self._lo)
-        return lo + zz / np.array(self._inv)
+        lo = np.array(self.offset)
+        return lo + zz / np.array(self.scale)

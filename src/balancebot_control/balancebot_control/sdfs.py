@@ -26,6 +26,7 @@ Naming: the paper calls the left spread sigma-bar and the right one sigma-underb
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -122,6 +123,26 @@ class Learner:
         self._group_index = {g: np.concatenate(
             [np.full(self.params[k].size, self.groups[k] == g) for k in self.groups])
             for g in ETA_GROUPS}
+        # pure-float paths write their updated list back through the buffer (about half the
+        # cost of ``self._flat[:] = values``); ``_flat`` is never reallocated
+        self._flat_buffer = memoryview(self._flat)
+        self._flat_struct = struct.Struct(f'{self._flat.size}d')
+
+    def __getstate__(self) -> dict:
+        """Pickle/deepcopy: plain parameter arrays; :meth:`__setstate__` re-packs them."""
+        state = {k: v for k, v in self.__dict__.items()
+                 if k not in ('_flat', '_grad', '_grad_views', '_flat_buffer', '_flat_struct')}
+        state['params'] = {k: v.copy() for k, v in self.params.items()}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """Restore and re-pack (``params`` views of one ``_flat`` again)."""
+        self.__dict__.update(state)
+        self._pack()
+
+    def _store(self, values: list[float]) -> None:
+        """``self._flat[:] = values`` for a list of ``_flat.size`` floats (the hot paths)."""
+        self._flat_struct.pack_into(self._flat_buffer, 0, *values)
 
     def eta_vector(self, eta_by_group: dict[str, float]) -> NDArray[np.float64]:
         """Per-parameter learning rates (flat order) from ``{'w': ., 'c': ., 'sigma': .}``."""
@@ -152,6 +173,11 @@ class Learner:
         """
         scaled = self.eta_vector({'w': rate_w, 'c': rate_c, 'sigma': rate_sigma})
         return self.gradient_step(np.array(z), scaled)
+
+    def step2(self, z0: float, z1: float, rate_w: float, rate_c: float,
+              rate_sigma: float) -> float:
+        """:meth:`step_floats` for a two-input learner (the branches' call; SDFS specializes)."""
+        return self.step_floats([z0, z1], rate_w, rate_c, rate_sigma)
 
     def output_floats(self, z: list[float]) -> float:
         """Pure-float :meth:`output` (default: the numpy path)."""
@@ -268,6 +294,12 @@ class SDFS(Learner):
         }
         self.groups = {'w': 'w', 'c': 'c', 'sigma_left': 'sigma', 'sigma_right': 'sigma'}
         self._pack()
+        # step2: flat indices (centre, left, right spread) of rule k's sets of inputs 0 and 1
+        n_s, block = self.n_sets, self.n_inputs * self.n_sets
+        self._rule_index = tuple(
+            tuple(j for i in range(2) for j in (n_s + i * n_s + k, n_s + block + i * n_s + k,
+                                                 n_s + 2 * block + i * n_s + k))
+            for k in range(n_s)) if self.n_inputs == 2 else ()
 
     def memberships(self, z: ArrayLike) -> NDArray[np.float64]:
         """Grades ``mu_ik`` (n, N_s) of eq 6."""
@@ -338,27 +370,65 @@ class SDFS(Learner):
 
     def step_floats(self, z: list[float], rate_w: float, rate_c: float,
                     rate_sigma: float) -> float:
-        """Pure-float eqs 6-9 then (11)-(14) and ``Pi_Omega``; returns ``y`` before the update."""
+        """Pure-float eqs 6-9 then (11)-(14) and ``Pi_Omega``; returns ``y`` before the update.
+
+        Two inputs (every DFLC branch): :meth:`step2`; otherwise the numpy path (same result).
+        """
+        if self.n_inputs == 2:
+            return self.step2(z[0], z[1], rate_w, rate_c, rate_sigma)
+        return super().step_floats(z, rate_w, rate_c, rate_sigma)
+
+    def step2(self, z0: float, z1: float, rate_w: float, rate_c: float,
+              rate_sigma: float) -> float:
+        """:meth:`step_floats` for two inputs, one pass over the ``N_s`` rules (the hot path).
+
+        Rule ``k`` multiplies set ``k`` of each input, so its log firing
+        ``-0.5 r0^2 - 0.5 r1^2`` (``r = (z - c) / sigma_side``, eqs 6-7), its normalized firing
+        (eq 8), and then its consequent, centres and active-side spreads (11)-(14, 21) are
+        handled together; the arithmetic is that of the numpy path (module docstring).
+        """
         p = self._flat.tolist()
-        y, fbar, ds = self._scan(z, p)
-        n_s = self.n_sets
-        n = self.n_inputs
-        off_c, off_l = n_s, n_s + n * n_s
-        off_r = off_l + n * n_s
-        common = [fbar[k] * (p[k] - y) for k in range(n_s)]
+        log_fs = []
+        sides = []
+        for jc0, jl0, jr0, jc1, jl1, jr1 in self._rule_index:
+            d0 = z0 - p[jc0]
+            j0 = jl0 if d0 < 0.0 else jr0
+            s0 = p[j0]
+            d1 = z1 - p[jc1]
+            j1 = jl1 if d1 < 0.0 else jr1
+            s1 = p[j1]
+            r0 = d0 / s0
+            r1 = d1 / s1
+            log_fs.append(-0.5 * r0 * r0 - 0.5 * r1 * r1)
+            sides.append((d0, j0, s0, d1, j1, s1))
+        top = max(log_fs)
+        f = [math.exp(v - top) for v in log_fs]
+        total = sum(f)
+        y = 0.0
+        fbar = []
+        for k in range(self.n_sets):
+            fb = f[k] / total
+            fbar.append(fb)
+            y += fb * p[k]
         w_max, s_min, s_max = self.w_max, self.sigma_min, self.sigma_max
-        for k in range(n_s):
-            w = p[k] + rate_w * fbar[k]
+        for k, (jc0, _, _, jc1, _, _) in enumerate(self._rule_index):
+            fb = fbar[k]
+            d0, j0, s0, d1, j1, s1 = sides[k]
+            w_k = p[k]
+            common = fb * (w_k - y)
+            w = w_k + rate_w * fb
             p[k] = w_max if w > w_max else -w_max if w < -w_max else w
-        for j in range(n * n_s):
-            d, s = ds[j]
-            if d == 0.0:
-                continue
-            g = common[j % n_s] * d / (s * s)
-            c = p[off_c + j] + rate_c * g
-            p[off_c + j] = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
-            idx = off_l + j if d < 0.0 else off_r + j
-            s_new = s + rate_sigma * g * d / s
-            p[idx] = s_min if s_new < s_min else s_max if s_new > s_max else s_new
-        self._flat[:] = p
+            if d0 != 0.0:
+                g = common * d0 / (s0 * s0)
+                c = p[jc0] + rate_c * g
+                p[jc0] = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
+                s = s0 + rate_sigma * g * d0 / s0
+                p[j0] = s_min if s < s_min else s_max if s > s_max else s
+            if d1 != 0.0:
+                g = common * d1 / (s1 * s1)
+                c = p[jc1] + rate_c * g
+                p[jc1] = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
+                s = s1 + rate_sigma * g * d1 / s1
+                p[j1] = s_min if s < s_min else s_max if s > s_max else s
+        self._store(p)
         return y

@@ -169,7 +169,7 @@ class GridFuzzyNetwork(Learner):
             p[n_w + j] = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
             s_new = s + rate_sigma * g * d / s
             p[off_s + j] = s_min if s_new < s_min else s_max if s_new > s_max else s_new
-        self._flat[:] = p
+        self._store(p)
         return y
 
 

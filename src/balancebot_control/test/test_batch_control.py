@@ -176,3 +176,23 @@ def test_unsupported_and_bad_input(scenarios):
         batch.keep(np.array([], dtype=np.intp))
         assert batch.size == 0
         assert batch.compute(np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros(0)).shape == (0,)
+
+
+@pytest.mark.parametrize('name', ['dflc', 't1fnn', 'fcmac'])
+def test_pickled_and_deep_copied_learners_keep_their_views(name, scenarios):
+    """A copied controller steps like the original and its telemetry views follow its steps."""
+    import copy
+    import pickle
+
+    ctl = make_controller(name, scenarios[0])
+    ctl.reset(np.random.default_rng(0))
+    seq = _sequences(3, 0)             # row 0 (no fall)
+    for k in range(20):
+        _scalar_torques([ctl], [0], k, seq)
+    copies = [copy.deepcopy(ctl), pickle.loads(pickle.dumps(ctl))]
+    for k in range(20, 60):
+        u = _scalar_torques([ctl], [0], k, seq)
+        for other in copies:
+            assert _scalar_torques([other], [0], k, seq)[0] == u[0]
+    for other in copies:
+        assert other.telemetry() == ctl.telemetry()
