@@ -13,6 +13,8 @@ scenario, controller, duration), so the ratios hold on a loaded machine:
   the episode outcome (finished/fallen), command timeouts and whether the plant kept to the wall
   clock (k periods took at least (k - 1) Ts). A real-time fall is reported here, never accepted
   by a test (the real-time e2e test moved here).
+* pingpong: round trip of a std_msgs/Header to an echo node in another process (one hop each
+  way, both on the same executor), p50/p99/max: the floor under the four-hop real-time chain;
 * ``ratios``: events over single per run, and each lockstep RTF over the core runner's RTF of
   the same run (the share of the machine left after the graph overhead: less load-dependent);
 * ``load_1min``: ``os.getloadavg()`` before and after (2 cores here: above 2 the graph shares
@@ -81,6 +83,69 @@ def graph_run(controller: str, scenario: str, duration_s: float, mode: str,
     return out
 
 
+def _echo_node() -> Any:
+    """``bench_echo``: answers every ``bench_ping`` (std_msgs/Header) on ``bench_pong``."""
+    from rclpy.node import Node
+    from std_msgs.msg import Header
+
+    node = Node('bench_echo')
+    pub = node.create_publisher(Header, 'bench_pong', 10)
+    node.create_subscription(Header, 'bench_ping', pub.publish, 10)
+    return node
+
+
+def pingpong(executor: str, rounds: int = 500, period_s: float = 0.005) -> dict[str, Any]:
+    """Round trip to an echo node in another process (one hop each way), both on ``executor``.
+
+    The floor under the graph's sample->command latency: the real-time chain is four such
+    hops (plant -> imu_filter -> branches -> fusion -> plant) plus the nodes' own work.
+    """
+    import subprocess
+
+    import numpy as np
+    import rclpy
+    from balancebot_node_helpers.node_main import EXECUTOR_ENV, make_executor, spin_until
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from std_msgs.msg import Header
+
+    env = dict(os.environ, **{EXECUTOR_ENV: executor})
+    echo = subprocess.Popen([sys.executable, __file__, '--echo'], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = make_executor(ctx, executor)
+    node = Node('bench_ping', context=ctx)
+    got: dict[int, float] = {}
+    node.create_subscription(Header, 'bench_pong',
+                             lambda m: got.setdefault(int(m.frame_id), time.perf_counter()), 10)
+    pub = node.create_publisher(Header, 'bench_ping', 10)
+    ex.add_node(node)
+    sent: dict[int, float] = {}
+    try:
+        # Matched both ways: keep pinging until an answer comes back, then measure.
+        spin_until(ex, lambda: bool(got) or not pub.publish(Header(frame_id='-1')), 60.0,
+                   period_s=0.05)
+        for i in range(rounds):
+            sent[i] = time.perf_counter()
+            pub.publish(Header(frame_id=str(i)))
+            spin_until(ex, lambda i=i: i in got, 1.0, period_s=period_s)
+            end = sent[i] + period_s
+            while time.perf_counter() < end:
+                ex.spin_once(timeout_sec=max(0.0, end - time.perf_counter()))
+    finally:
+        echo.terminate()
+        echo.wait(10.0)
+        ex.remove_node(node)
+        node.destroy_node()
+        ex.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=ctx)
+    rtt = np.array([1e3 * (got[i] - sent[i]) for i in sent if i in got])
+    return {'executor': executor, 'rounds': rounds, 'answered': int(rtt.size),
+            'rtt_ms': {q: float(np.percentile(rtt, p)) for q, p in
+                       (('p50', 50), ('p99', 99), ('max', 100))} if rtt.size else None}
+
+
 def _ratio(a: float | None, b: float | None) -> float | None:
     return a / b if a and b else None
 
@@ -131,7 +196,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, default=5.0, help='episode length, s')
     ap.add_argument('--executors', nargs='+', choices=('events', 'single'),
                     default=['events', 'single'])
+    ap.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)   # pingpong's peer
     args = ap.parse_args(argv)
+    if args.echo:
+        from balancebot_node_helpers.node_main import run_node
+
+        run_node(_echo_node, [])
+        return 0
     out: dict[str, Any] = {'controller': args.controller, 'scenario': args.scenario,
                            'duration_s': args.duration, 'cpus': os.cpu_count(),
                            'load_1min_before': os.getloadavg()[0]}
@@ -140,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         out[f'{mode}_{runner}'] = {
             ex: graph_run(args.controller, args.scenario, args.duration, mode, runner,
                           executor=ex) for ex in args.executors}
+    out['pingpong_two_processes'] = {ex: pingpong(ex) for ex in args.executors}
     out['core_after'] = core_speed(args.controller, args.scenario, args.duration)
     out['load_1min_after'] = os.getloadavg()[0]
     out['ratios'] = compare(out, args.executors)
@@ -169,6 +241,11 @@ def main(argv: list[str] | None = None) -> int:
                          f"max {lat['max']:.2f} ms (n={lat['n']}) {r['state']}, "
                          f"{r['command_timeouts']} timeouts")
             print(line)
+    for ex, r in out['pingpong_two_processes'].items():
+        if r['rtt_ms']:
+            print(f"  pingpong two processes [{ex}]   round trip p50 {r['rtt_ms']['p50']:.2f} ms"
+                  f"  p99 {r['rtt_ms']['p99']:.2f} ms  max {r['rtt_ms']['max']:.2f} ms "
+                  f"({r['answered']}/{r['rounds']})")
     for name, value in out['ratios'].items():
         print(f'  {name:52s} {value:.2f}' if value else f'  {name:52s} -')
     for name, t in out['targets'].items():
