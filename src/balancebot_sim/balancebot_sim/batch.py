@@ -101,6 +101,7 @@ def _row_constants(sc: Scenario) -> dict[str, float]:
         'full_duty': mc.full_duty_torque_nm, 'k_m': mc.k_nm_per_a, 'r_ohm': mc.resistance_ohm,
         'v_eff': mc.effective_voltage_v, 'pwm_on': float(a.pwm_levels > 0),
         'pwm': float(a.pwm_levels) if a.pwm_levels > 0 else 1.0,
+        'delay': float(a.command_delay_steps),
         # sensors
         'imu_h': s.imu_height_m, 'ka': ACCEL_LSB_PER_G[s.accel_range_g] / STANDARD_GRAVITY,
         'kg': GYRO_LSB_PER_DPS[s.gyro_range_dps] * 180.0 / math.pi,
@@ -194,6 +195,7 @@ class BatchSimulator:
         self._h_pair = tuple(np.stack((r[k], r[k])) for k in ('h', 'h2', 'h6'))
         self._ts_lo = float(r['ts'].min())
         self._ts_hi = float(r['ts'].max())
+        self._max_delay = int(r['delay'].max())
 
     @property
     def size(self) -> int:
@@ -224,6 +226,8 @@ class BatchSimulator:
         self._gust = gust
         self._block = np.zeros((self._n_col, self._block_steps, n_rows))
         self._block_pos = self._block_steps       # refill before the first step
+        # Command history for actuator.command_delay_steps: row j = issued j + 1 periods ago.
+        self._history = np.zeros((self._max_delay, n_rows))
         init = [sc.initial_state for sc in self.scenarios]
         self._xt = np.array([[i.x_m for i in init], [math.radians(i.theta_deg) for i in init]])
         self._vw = np.array([[i.x_dot_mps for i in init],
@@ -435,6 +439,8 @@ class BatchSimulator:
             msg = f'torque_cmd_nm must be finite, got {cmd[bad]!r} in row {bad}'
             raise BatchSimulatorError(msg)
         r = self._r
+        if self._max_delay:
+            cmd = self._delayed(cmd)
         ts = r['ts']
         t0 = self.k * ts
         v, w = self.x_dot, self.theta_dot
@@ -470,6 +476,16 @@ class BatchSimulator:
         x_dd, th_dd = self._accelerations(tau, torque_total, force_total)
         self.sample = self._measure(x_dd, th_dd, z[N_PROCESS_NORMALS + self._n_dist:])
         return self.sample
+
+    def _delayed(self, cmd: Array) -> Array:
+        """The command each row applies now: issued ``delay`` periods ago (Simulator.step)."""
+        delay = self._r['delay'].astype(np.intp)
+        hist = self._history
+        past = hist[np.maximum(delay - 1, 0), np.arange(cmd.shape[0])]
+        applied = np.where(delay > 0, past, cmd)
+        hist[1:] = hist[:-1].copy()
+        hist[0] = cmd
+        return applied
 
     def _rk4(self, u: Array, body_torque: Array,
              body_force: Array) -> tuple[Array, Array]:
@@ -536,6 +552,7 @@ class BatchSimulator:
         self._bias = self._bias[:, idx]
         self._gust = self._gust[:, idx]
         self._block = self._block[:, :, idx]
+        self._history = self._history[:, idx]
         rows = idx.tolist()
         self._rngs = [self._rngs[i] for i in rows]
         self._cols = [self._cols[i] for i in rows]

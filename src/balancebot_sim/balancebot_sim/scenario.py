@@ -63,6 +63,9 @@ class ActuatorParams:
     stall_torque_nm : stall torque of ONE motor at the rated voltage, N*m (output shaft).
     no_load_speed_radps : no-load speed of ONE motor at the rated voltage, rad/s (200 rpm).
     pwm_levels : PWM resolution (Arduino ``analogWrite`` 0..255); 0 disables quantization.
+    command_delay_steps : transport delay between the controller and the motors, in control
+        periods: the command issued at sample k is applied over period k + d (0 N*m over the
+        first d periods). 0 = the paper's timeline; the robustness family draws 0 or 1.
     """
 
     torque_limit_nm: float = 2.0
@@ -74,6 +77,7 @@ class ActuatorParams:
     stall_torque_nm: float = 1.2
     no_load_speed_radps: float = 20.94
     pwm_levels: int = 255
+    command_delay_steps: int = 0
 
 
 @dataclass(frozen=True)
@@ -194,6 +198,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     'actuator.stall_torque_nm': (0.0, _INF, False, False),
     'actuator.no_load_speed_radps': (0.0, _INF, False, False),
     'actuator.pwm_levels': (0, 65535, True, True),
+    'actuator.command_delay_steps': (0, 100, True, True),
     'noise.process_std': (0.0, _INF, True, False),
     'noise.sensor_std': (0.0, _INF, True, False),
     'sensors.imu_height_m': (-1.0, 1.0, True, True),

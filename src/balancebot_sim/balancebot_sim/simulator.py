@@ -81,6 +81,8 @@ class Simulator:
         self._proc_acc_std = sc.noise.process_std / math.sqrt(sc.sample_time_s)
         self._fall_limit = math.radians(sc.fall_limit_deg)
         self._steps = sc.steps
+        # Commands issued but not applied yet (actuator.command_delay_steps), oldest first.
+        self._pending = [0.0] * sc.actuator.command_delay_steps
 
         n_bias = self._sensors.n_reset_normals
         z = self.rng.standard_normal(n_bias + self._n_gust + N_SAMPLE_NORMALS).tolist()
@@ -119,6 +121,9 @@ class Simulator:
         if not math.isfinite(cmd):
             msg = f'torque_cmd_nm must be finite, got {torque_cmd_nm!r}'
             raise SimulatorError(msg)
+        if self._pending:
+            self._pending.append(cmd)
+            cmd = self._pending.pop(0)
         p = self._plant
         ts = self._ts
         s = self._s

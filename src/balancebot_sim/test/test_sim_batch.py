@@ -55,6 +55,8 @@ SCENARIOS = [
     ('experiment', {'disturbances.0.gust_std_n': 0.0, 'initial_state.theta_deg': 30.0,
                     'actuator.torque_limit_nm': 0.6}),               # falls
     ('case2', {'initial_state.theta_deg': 50.0}),              # fallen at reset
+    ('case1', {'actuator.command_delay_steps': 1}),            # transport delays
+    ('experiment', {'actuator.command_delay_steps': 3}),
 ]
 
 

@@ -228,3 +228,18 @@ def test_cores_import_without_rclpy():
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             check=False)
     assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.parametrize('delay', [1, 2, 5])
+def test_command_delay_applies_each_command_delay_periods_later(delay):
+    sc = load_scenario('case1', {'actuator.command_delay_steps': delay, 'duration_s': 0.5})
+    sim = Simulator(sc, rng=np.random.default_rng(4))
+    commands = [0.01 * (k + 1) for k in range(30)]
+    applied = []
+    for u in commands:
+        sim.step(u)
+        applied.append(sim.applied_torque_nm)
+    assert applied == [0.0] * delay + commands[:len(commands) - delay]
+    sim.reset()
+    sim.step(0.5)
+    assert sim.applied_torque_nm == 0.0          # the delay line starts empty after a reset

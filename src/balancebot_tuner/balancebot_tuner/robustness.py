@@ -2,8 +2,8 @@
 
 Every controller is DESIGNED from the nominal scenario (its LQR gains, fuzzy prior and limits
 come from ``scenario``) and RUN on a perturbed true plant: mismatch changes only the simulated
-plant, actuator and sensors (``run_episode(..., plant_scenario=...)``). A one-sample command
-delay is applied between the controller and the plant (:class:`DelayedCommand`).
+plant, actuator and sensors (``EpisodeJob(design, ..., plant_scenario=true)``). Episodes run on
+the batched engine by default (``--engine``, ``--executor process|dask``: executors.py).
 
 Plant family (docs/robustness.md; every range overridable with ``--range NAME=LO:HI``):
 
@@ -17,24 +17,25 @@ dead_zone       actuator.dead_zone_nm          absolute  [0, 0.15] N*m
 torque_limit    actuator.torque_limit_nm       relative  x [0.75, 1.00]
 sensor_noise    noise.sensor_std               relative  x [1.0, 2.0]
 gyro_bias       sensors.gyro_bias_dps          absolute  [-2, 2] deg/s
-command_delay   (runner)                       samples   {0, 1}
+command_delay   actuator.command_delay_steps   samples   {0, 1}
 ============== ============================== ========= ==========================
 
 Draw ``i`` of family seed ``s`` uses ``default_rng(SeedSequence([FAMILY_STREAM, s, i]))``: the
 draws depend only on the seed and the index, never on the controller or the order of the runs.
 The region of attraction is found by bisection on the initial tilt (and, separately, the
 initial tilt rate) of a disturbance-free episode, the recovery test being "did not fall and the
-tilt stayed inside ``settle_band_deg`` over the last ``settle_window_s``" for every ROA seed.
+tilt stayed inside ``band_deg`` over the last second" for every ROA seed. The bisections of all
+controllers advance in lockstep, so each round is one batch of episodes.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import math
 import sys
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Generator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,8 @@ from typing import Any
 import numpy as np
 
 from balancebot_tuner import cli
+from balancebot_tuner.batch_episode import EpisodeJob
+from balancebot_tuner.executors import add_executor_arguments, map_episodes, open_executor
 
 PROG = 'balancebot_tuner.robustness'
 #: First word of every family draw's SeedSequence (keeps these streams apart from episode seeds).
@@ -56,13 +59,13 @@ class RobustnessError(ValueError):
 class Perturbation:
     """One axis of the plant family.
 
-    name : short name (CLI, report); key : dotted scenario key (None: applied by the runner);
-    lo, hi : range; relative : the drawn value multiplies the nominal one; integer : drawn as an
-    integer in ``[lo, hi]`` (inclusive).
+    name : short name (CLI, report); key : dotted scenario key; lo, hi : range; relative : the
+    drawn value multiplies the nominal one; integer : drawn as an integer in ``[lo, hi]``
+    (inclusive); unit : for the report.
     """
 
     name: str
-    key: str | None
+    key: str
     lo: float
     hi: float
     relative: bool = False
@@ -88,7 +91,8 @@ DEFAULT_FAMILY: tuple[Perturbation, ...] = (
     Perturbation('torque_limit', 'actuator.torque_limit_nm', 0.75, 1.0, relative=True, unit='x'),
     Perturbation('sensor_noise', 'noise.sensor_std', 1.0, 2.0, relative=True, unit='x'),
     Perturbation('gyro_bias', 'sensors.gyro_bias_dps', -2.0, 2.0, unit='deg/s'),
-    Perturbation('command_delay', None, 0, 1, integer=True, unit='samples'),
+    Perturbation('command_delay', 'actuator.command_delay_steps', 0, 1, integer=True,
+                 unit='samples'),
 )
 
 
@@ -127,107 +131,48 @@ def _get(scenario: Any, dotted: str) -> Any:
 
 
 def perturbed_scenario(scenario: Any, family: Sequence[Perturbation],
-                       draw: Mapping[str, float]) -> tuple[Any, int]:
-    """The true-plant scenario of ``draw`` and its command delay (samples)."""
+                       draw: Mapping[str, float]) -> Any:
+    """The true-plant scenario of ``draw`` (the design ``scenario`` is left as it is)."""
     from balancebot_sim.scenario import apply_overrides
 
     overrides: dict[str, Any] = {}
-    delay = 0
     for p in family:
         value = draw[p.name]
-        if p.key is None:
-            delay = int(value)
-            continue
-        nominal = _get(scenario, p.key)
-        if p.relative:
-            base = 0.0 if nominal is None else float(nominal)
-            overrides[p.key] = base * value
+        if p.integer:
+            overrides[p.key] = int(value)
+        elif p.relative:
+            nominal = _get(scenario, p.key)
+            overrides[p.key] = (0.0 if nominal is None else float(nominal)) * value
         else:
             overrides[p.key] = value
-    return apply_overrides(scenario, overrides), delay
+    return apply_overrides(scenario, overrides)
 
 
-class DelayedCommand:
-    """Controller wrapper: the command computed at sample k is applied over period k + d.
-
-    ``delay`` samples (0 passes through); the first ``delay`` periods apply 0 N*m. Models the
-    serial link / driver latency between the controller and the motors.
-    """
-
-    def __init__(self, controller: Any, delay: int) -> None:
-        if delay < 0:
-            msg = f'command delay must be >= 0 samples, got {delay}'
-            raise RobustnessError(msg)
-        self.inner = controller
-        self.delay = int(delay)
-        self.name = getattr(controller, 'name', type(controller).__name__)
-        self._queue: list[float] = []
-
-    def reset(self, rng: np.random.Generator | None = None) -> None:
-        """Reset the inner controller and empty the delay line."""
-        self.inner.reset(rng)
-        self._queue = [0.0] * self.delay
-
-    def compute(self, obs: Any, ref: Any) -> float:
-        """Inner command now, the one from ``delay`` samples ago out."""
-        u = float(self.inner.compute(obs, ref))
-        if not self.delay:
-            return u
-        self._queue.append(u)
-        return self._queue.pop(0)
-
-
-@dataclass(frozen=True)
-class Job:
-    """One episode: controller ``name`` designed on ``design``, run on ``plant`` with ``seed``."""
-
-    controller: str
-    options: Mapping[str, Any]
-    design: Any
-    plant: Any
-    seed: int
-    delay: int = 0
-
-
-def run_job(job: Job) -> dict[str, Any]:
-    """Run one :class:`Job`; its metrics (docs/metrics.md) plus ``fell``."""
-    from balancebot_control.registry import make_controller
-
-    from balancebot_tuner.episode import run_episode
+def robust_metrics(traj: Any) -> dict[str, Any]:
+    """Tilt RMSE, x RMS, effort, fall and the last second's largest tilt of one trajectory."""
     from balancebot_tuner.metrics import episode_metrics
 
-    ctrl = make_controller(job.controller, job.design, **dict(job.options))
-    wrapped = DelayedCommand(ctrl, job.delay) if job.delay else ctrl
-    traj = run_episode(job.design, wrapped, job.seed, plant_scenario=job.plant)
     m = episode_metrics(traj)
+    t = np.asarray(traj.t_s)
+    tail = t >= t[-1] - 1.0
     return {'tilt_rmse_deg': m['tilt_rmse_deg'], 'x_rms_m': m['x_rms_m'],
             'effort_integral_nms': m['effort_integral_nms'], 'fell': bool(m['fell']),
-            'final_abs_tilt_deg': float(np.degrees(abs(traj.state[-1, 2]))),
-            'tail_max_abs_tilt_deg': _tail_max_tilt_deg(traj)}
+            'tail_max_abs_tilt_deg': float(np.degrees(np.max(np.abs(
+                np.asarray(traj.state)[tail, 2]))))}
 
 
-def _tail_max_tilt_deg(traj: Any, window_s: float = 1.0) -> float:
-    t = np.asarray(traj.t_s)
-    tail = t >= t[-1] - window_s
-    return float(np.degrees(np.max(np.abs(np.asarray(traj.state)[tail, 2]))))
+Runner = Callable[[Sequence[EpisodeJob]], list[dict[str, Any]]]
 
 
-Runner = Callable[[Sequence[Job]], list[dict[str, Any]]]
+def make_runner(engine: str = 'batch', executor: Any = None, workers: int = 1) -> Runner:
+    """Jobs -> :func:`robust_metrics` rows, in order (executors.map_episodes)."""
+    return functools.partial(_run_jobs, engine, executor, workers)
 
 
-def make_runner(workers: int = 1) -> Runner:
-    """Run jobs in order: in this process (``workers == 1``) or on a process pool."""
-    if workers < 1:
-        msg = f'--workers must be >= 1, got {workers}'
-        raise RobustnessError(msg)
-
-    def run(jobs: Sequence[Job]) -> list[dict[str, Any]]:
-        if workers == 1 or len(jobs) < 2:
-            return [run_job(j) for j in jobs]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            return list(pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
-
-    return run
+def _run_jobs(engine: str, executor: Any, workers: int,
+              jobs: Sequence[EpisodeJob]) -> list[dict[str, Any]]:
+    return map_episodes(jobs, robust_metrics, engine=engine, executor=executor,
+                        workers=workers)
 
 
 def monte_carlo(controllers: Sequence[str], scenario: Any, family: Sequence[Perturbation], *,
@@ -235,17 +180,16 @@ def monte_carlo(controllers: Sequence[str], scenario: Any, family: Sequence[Pert
                 runner: Runner, options: Mapping[str, Mapping[str, Any]] | None = None,
                 ) -> dict[str, Any]:
     """``draws`` plant draws, the same for every controller; per-draw metrics and aggregates."""
-    plants = []
-    for i in range(draws):
-        draw = draw_family(family, family_seed, i)
-        plants.append((draw, *perturbed_scenario(scenario, family, draw)))
-    out: dict[str, Any] = {'draws': [d for d, _, _ in plants], 'controllers': {}}
-    for name in controllers:
-        opts = dict((options or {}).get(name, {}))
-        jobs = [Job(name, opts, scenario, plant, episode_seed_start + i, delay)
-                for i, (_, plant, delay) in enumerate(plants)]
-        rows = runner(jobs)
-        out['controllers'][name] = {'episodes': rows, 'summary': summarize(rows)}
+    draw_list = [draw_family(family, family_seed, i) for i in range(draws)]
+    plants = [perturbed_scenario(scenario, family, d) for d in draw_list]
+    jobs = [EpisodeJob(scenario, name, episode_seed_start + i,
+                       dict((options or {}).get(name, {})), plant)
+            for name in controllers for i, plant in enumerate(plants)]
+    rows = runner(jobs)
+    out: dict[str, Any] = {'draws': draw_list, 'controllers': {}}
+    for c, name in enumerate(controllers):
+        mine = rows[c * draws:(c + 1) * draws]
+        out['controllers'][name] = {'episodes': mine, 'summary': summarize(mine)}
     return out
 
 
@@ -267,29 +211,55 @@ def recovers(rows: Sequence[Mapping[str, Any]], band_deg: float) -> bool:
     return all(not r['fell'] and r['tail_max_abs_tilt_deg'] <= band_deg for r in rows)
 
 
-def bisect_limit(ok: Callable[[float], bool], lo: float, hi: float, tol: float,
-                 ) -> tuple[float, float | None]:
-    """Largest value in ``[lo, hi]`` for which ``ok`` holds, by bisection (``ok`` monotone).
+Bisection = Generator[float, bool, tuple[float, float | None]]
 
-    Returns ``(good, bad)``: ``ok(good)`` is True and ``ok(bad)`` False with ``bad - good <=
-    tol``; ``bad`` is None when ``ok(hi)`` holds. ``ok(lo)`` False raises (no bracket).
+
+def bisection(lo: float, hi: float, tol: float) -> Bisection:
+    """Bisection for the largest value in ``[lo, hi]`` that passes a monotone test.
+
+    A generator: it yields the value to test and is sent the outcome; it returns ``(good,
+    bad)`` with ``bad - good <= tol`` (``bad`` None when ``hi`` passes). ``lo`` failing raises.
     """
     if not (tol > 0.0 and lo < hi):
         msg = f'bisection needs lo < hi and tol > 0, got lo={lo}, hi={hi}, tol={tol}'
         raise RobustnessError(msg)
-    if not ok(lo):
+    if not (yield lo):
         msg = f'no region of attraction: the controller does not recover even from {lo}'
         raise RobustnessError(msg)
-    if ok(hi):
+    if (yield hi):
         return hi, None
     good, bad = lo, hi
     while bad - good > tol:
         mid = 0.5 * (good + bad)
-        if ok(mid):
+        if (yield mid):
             good = mid
         else:
             bad = mid
     return good, bad
+
+
+def run_lockstep(searches: Sequence[Bisection],
+                 test: Callable[[list[tuple[int, float]]], list[bool]],
+                 ) -> list[tuple[float, float | None]]:
+    """Advance every bisection together: each round ``test([(search, value), ...])`` once."""
+    results: dict[int, tuple[float, float | None]] = {}
+    pending = {i: next(g) for i, g in enumerate(searches)}
+    while pending:
+        queries = sorted(pending.items())
+        outcomes = test(queries)
+        pending = {}
+        for (i, _), ok in zip(queries, outcomes, strict=True):
+            try:
+                pending[i] = searches[i].send(bool(ok))
+            except StopIteration as stop:
+                results[i] = stop.value
+    return [results[i] for i in range(len(searches))]
+
+
+def bisect_limit(ok: Callable[[float], bool], lo: float, hi: float, tol: float,
+                 ) -> tuple[float, float | None]:
+    """Largest value in ``[lo, hi]`` for which ``ok`` holds (one :func:`bisection`)."""
+    return run_lockstep([bisection(lo, hi, tol)], lambda q: [ok(v) for _, v in q])[0]
 
 
 @dataclass(frozen=True)
@@ -305,27 +275,35 @@ class RoaSettings:
     rate_tol_dps: float = 5.0
 
 
-def region_of_attraction(controller: str, scenario: Any, settings: RoaSettings,
-                         runner: Runner, options: Mapping[str, Any] | None = None,
-                         ) -> dict[str, Any]:
-    """Largest initial tilt (deg, zero rate) and tilt rate (deg/s, zero tilt) it recovers from."""
+def regions_of_attraction(controllers: Sequence[str], scenario: Any, settings: RoaSettings,
+                          runner: Runner) -> dict[str, dict[str, Any]]:
+    """Per controller: largest initial tilt (deg, zero rate) and tilt rate (deg/s, zero tilt)."""
     from balancebot_sim.scenario import apply_overrides
 
-    quiet = dataclasses.replace(scenario, disturbances=())
-    quiet = apply_overrides(quiet, {'duration_s': settings.duration_s})
+    quiet = apply_overrides(dataclasses.replace(scenario, disturbances=()),
+                            {'duration_s': settings.duration_s})
+    # search 2c: tilt of controller c; 2c + 1: its tilt rate
+    searches = []
+    for _ in controllers:
+        searches.append(bisection(0.0, settings.tilt_max_deg, settings.tilt_tol_deg))
+        searches.append(bisection(0.0, settings.rate_max_dps, settings.rate_tol_dps))
 
-    def ok_at(theta_deg: float, rate_dps: float) -> bool:
-        start = apply_overrides(quiet, {'initial_state.theta_deg': theta_deg,
-                                        'initial_state.theta_dot_dps': rate_dps})
-        jobs = [Job(controller, dict(options or {}), start, start, s) for s in settings.seeds]
-        return recovers(runner(jobs), settings.band_deg)
+    def test(queries: list[tuple[int, float]]) -> list[bool]:
+        jobs = []
+        for i, value in queries:
+            theta, rate = (value, 0.0) if i % 2 == 0 else (0.0, value)
+            start = apply_overrides(quiet, {'initial_state.theta_deg': theta,
+                                            'initial_state.theta_dot_dps': rate})
+            jobs += [EpisodeJob(start, controllers[i // 2], s) for s in settings.seeds]
+        rows = runner(jobs)
+        n = len(settings.seeds)
+        return [recovers(rows[q * n:(q + 1) * n], settings.band_deg)
+                for q in range(len(queries))]
 
-    tilt = bisect_limit(lambda v: ok_at(v, 0.0), 0.0, settings.tilt_max_deg,
-                        settings.tilt_tol_deg)
-    rate = bisect_limit(lambda v: ok_at(0.0, v), 0.0, settings.rate_max_dps,
-                        settings.rate_tol_dps)
-    return {'tilt_deg': tilt[0], 'tilt_fail_deg': tilt[1],
-            'rate_dps': rate[0], 'rate_fail_dps': rate[1]}
+    found = run_lockstep(searches, test)
+    return {name: {'tilt_deg': found[2 * c][0], 'tilt_fail_deg': found[2 * c][1],
+                   'rate_dps': found[2 * c + 1][0], 'rate_fail_dps': found[2 * c + 1][1]}
+            for c, name in enumerate(controllers)}
 
 
 def mass_com_grid(controllers: Sequence[str], scenario: Any, *, factors: Sequence[float],
@@ -337,11 +315,13 @@ def mass_com_grid(controllers: Sequence[str], scenario: Any, *, factors: Sequenc
         'plant.body_mass_kg': scenario.plant.body_mass_kg * fm,
         'plant.com_distance_m': scenario.plant.com_distance_m * fc}) for fc in factors]
         for fm in factors]
+    flat = [p for row in plants for p in row]
+    rows = runner([EpisodeJob(scenario, name, seed, None, p)
+                   for name in controllers for p in flat])
     out: dict[str, Any] = {'factors': list(factors), 'controllers': {}}
-    for name in controllers:
-        jobs = [Job(name, {}, scenario, p, seed) for row in plants for p in row]
-        rows = runner(jobs)
-        grid = np.array([math.nan if r['fell'] else r['tilt_rmse_deg'] for r in rows])
+    for c, name in enumerate(controllers):
+        mine = rows[c * len(flat):(c + 1) * len(flat)]
+        grid = np.array([math.nan if r['fell'] else r['tilt_rmse_deg'] for r in mine])
         out['controllers'][name] = grid.reshape(len(factors), len(factors)).tolist()
     return out
 
@@ -369,7 +349,7 @@ def write_report(result: Mapping[str, Any], out_dir: Path) -> Path:
             f"{fmt(s['effort_integral_nms'])} | {roa.get('tilt_deg', '-'):.3g} | "
             f"{roa.get('rate_dps', '-'):.3g} |")
     lines += ['', 'Family (name, scenario key, range):', '']
-    lines += [f"- `{p['name']}` {p['key'] or '(runner)'}: [{p['lo']:g}, {p['hi']:g}] {p['unit']}"
+    lines += [f"- `{p['name']}` {p['key']}: [{p['lo']:g}, {p['hi']:g}] {p['unit']}"
               + (' (relative)' if p['relative'] else '') for p in result['family']]
     lines += ['', 'Figures: ' + ', '.join(f'`{f}`' for f in result.get('figures', []))]
     path = out_dir / 'robustness.md'
@@ -482,7 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--grid', type=float, nargs='+', default=[0.65, 0.8, 1.0, 1.2, 1.35],
                         metavar='F', help='mass x CoM factors of the heat map')
     parser.add_argument('--roa-seeds', type=int, default=2, metavar='N')
-    parser.add_argument('--workers', type=int, default=1)
+    add_executor_arguments(parser, default_workers=None)
     parser.add_argument('--out', type=Path, required=True, metavar='DIR')
     parser.add_argument('--no-plots', action='store_true')
     cli.add_output_arguments(parser)
@@ -505,20 +485,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise RobustnessError(msg)
         scenario = cli.load_scenario_arg(args.scenario)
         family = family_with(parse_ranges(args.ranges))
-        runner = make_runner(args.workers)
         args.out.mkdir(parents=True, exist_ok=True)
         result: dict[str, Any] = {
             'scenario': scenario.name, 'draws': args.seeds, 'family_seed': args.family_seed,
             'episode_seed_start': args.seed_start,
             'family': [dataclasses.asdict(p) for p in family]}
-        result['monte_carlo'] = monte_carlo(
-            args.controllers, scenario, family, draws=args.seeds, family_seed=args.family_seed,
-            episode_seed_start=args.seed_start, runner=runner)
-        roa = RoaSettings(seeds=tuple(range(args.seed_start, args.seed_start + args.roa_seeds)))
-        result['roa'] = {c: region_of_attraction(c, scenario, roa, runner)
-                         for c in args.controllers}
-        result['grid'] = mass_com_grid(args.controllers, scenario, factors=args.grid,
-                                       seed=args.seed_start, runner=runner)
+        workers = args.workers or 1
+        with open_executor(args.executor, args.workers, args.scheduler) as executor:
+            runner = make_runner(args.engine, executor, workers)
+            result['monte_carlo'] = monte_carlo(
+                args.controllers, scenario, family, draws=args.seeds,
+                family_seed=args.family_seed, episode_seed_start=args.seed_start,
+                runner=runner)
+            roa = RoaSettings(seeds=tuple(range(args.seed_start,
+                                                args.seed_start + args.roa_seeds)))
+            result['roa'] = regions_of_attraction(args.controllers, scenario, roa, runner)
+            result['grid'] = mass_com_grid(args.controllers, scenario, factors=args.grid,
+                                           seed=args.seed_start, runner=runner)
         result['figures'] = [] if args.no_plots else plot_figures(result, args.out)
         (args.out / 'robustness.json').write_text(cli.dump_json(result), encoding='utf-8')
         report = write_report(result, args.out)

@@ -1,22 +1,26 @@
-"""Robustness core: family sampler, perturbed true plant, command delay, ROA search."""
+"""Robustness: family sampler, perturbed true plant, lockstep ROA bisection, the CLI."""
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 from balancebot_sim.scenario import load_scenario
 from balancebot_tuner.robustness import (
     DEFAULT_FAMILY,
-    DelayedCommand,
+    RoaSettings,
     RobustnessError,
     bisect_limit,
+    bisection,
     draw_family,
     family_with,
+    main,
+    make_runner,
     parse_ranges,
     perturbed_scenario,
     recovers,
+    regions_of_attraction,
+    run_lockstep,
 )
 
 
@@ -42,8 +46,8 @@ def test_draws_stay_inside_their_ranges(seed):
 def test_perturbation_changes_only_the_true_plant():
     nominal = load_scenario('case1')
     draw = {p.name: p.hi for p in DEFAULT_FAMILY}
-    plant, delay = perturbed_scenario(nominal, DEFAULT_FAMILY, draw)
-    assert delay == 1
+    plant = perturbed_scenario(nominal, DEFAULT_FAMILY, draw)
+    assert plant.actuator.command_delay_steps == 1
     assert math.isclose(plant.plant.body_mass_kg, nominal.plant.body_mass_kg * 1.35)
     assert math.isclose(plant.plant.com_distance_m, nominal.plant.com_distance_m * 1.30)
     assert plant.actuator.dead_zone_nm == pytest.approx(0.15)
@@ -85,28 +89,65 @@ def test_bisection_edges():
         bisect_limit(lambda v: True, 1.0, 1.0, 0.5)
 
 
-class _Counter:
-    name = 'counter'
+def test_lockstep_bisections_equal_one_at_a_time():
+    thresholds = [3.3, 17.0, 40.2]
+    rounds = []
 
-    def __init__(self):
-        self.k = 0
+    def test(queries):
+        rounds.append(len(queries))
+        return [v <= thresholds[i] for i, v in queries]
 
-    def reset(self, rng=None):
-        self.k = 0
-
-    def compute(self, obs, ref):
-        self.k += 1
-        return float(self.k)
+    together = run_lockstep([bisection(0.0, 44.0, 0.5) for _ in thresholds], test)
+    alone = [bisect_limit(lambda v, t=t: v <= t, 0.0, 44.0, 0.5) for t in thresholds]
+    assert together == alone
+    assert len(rounds) == 2 + math.ceil(math.log2(44.0 / 0.5))
 
 
-@pytest.mark.parametrize('delay', [0, 1, 3])
-def test_delayed_command_applies_the_command_delay_samples_later(delay):
-    ctrl = DelayedCommand(_Counter(), delay)
-    ctrl.reset(np.random.default_rng(0))
-    out = [ctrl.compute(None, None) for _ in range(6)]
-    assert out == [0.0] * delay + [float(k) for k in range(1, 7 - delay)]
-    with pytest.raises(RobustnessError, match='>= 0 samples'):
-        DelayedCommand(_Counter(), -1)
+def test_roa_of_a_real_controller_is_a_consistent_bracket():
+    """The reported limit recovers and the reported failure does not, re-run on their own."""
+    from balancebot_sim.scenario import apply_overrides
+    from balancebot_tuner.batch_episode import EpisodeJob
+
+    scenario = load_scenario('case1')
+    settings = RoaSettings(seeds=(0,), duration_s=3.0, tilt_tol_deg=2.0, rate_tol_dps=40.0)
+    runner = make_runner('batch')
+    roa = regions_of_attraction(['lqr'], scenario, settings, runner)['lqr']
+    assert roa['tilt_fail_deg'] is not None and roa['rate_fail_dps'] is not None
+    assert 0.0 < roa['tilt_deg'] < roa['tilt_fail_deg'] <= roa['tilt_deg'] + 2.0
+
+    def rows(theta, rate):
+        start = apply_overrides(scenario, {'disturbances': [], 'duration_s': 3.0,
+                                           'initial_state.theta_deg': theta,
+                                           'initial_state.theta_dot_dps': rate})
+        return runner([EpisodeJob(start, 'lqr', 0)])
+
+    assert recovers(rows(roa['tilt_deg'], 0.0), settings.band_deg)
+    assert not recovers(rows(roa['tilt_fail_deg'], 0.0), settings.band_deg)
+    assert recovers(rows(0.0, roa['rate_dps']), settings.band_deg)
+    assert not recovers(rows(0.0, roa['rate_fail_dps']), settings.band_deg)
+
+
+def test_cli_writes_report_json_and_figures(tmp_path, capsys):
+    code = main(['--controllers', 'lqr', 'pid', '--seeds', '3', '--roa-seeds', '1',
+                 '--grid', '0.8', '1.2', '--workers', '1', '--out', str(tmp_path), '--json'])
+    assert code == 0
+    import json
+
+    result = json.loads(capsys.readouterr().out)
+    assert set(result['monte_carlo']['controllers']) == {'lqr', 'pid'}
+    assert len(result['monte_carlo']['draws']) == 3
+    for name in ('robustness.md', 'robustness.json', 'perturbations.png', 'mass_com_rmse.png',
+                 'roa.png'):
+        assert (tmp_path / name).is_file()
+    assert 'x RMS' in (tmp_path / 'robustness.md').read_text()
+
+
+def test_cli_rejects_bad_input_with_one_line(tmp_path, capsys):
+    assert main(['--controllers', 'nope', '--out', str(tmp_path)]) == 2
+    assert main(['--controllers', 'lqr', '--range', 'body_mass=2', '--out', str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith('balancebot_tuner.robustness: error:')
+                                 for line in err)
 
 
 def test_recovery_needs_every_seed_to_stay_up_and_inside_the_band():
