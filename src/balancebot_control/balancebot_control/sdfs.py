@@ -387,6 +387,9 @@ class SDFS(Learner):
         (eq 8), and then its consequent, centres and active-side spreads (11)-(14, 21) are
         handled together; the arithmetic is that of the numpy path (module docstring).
         """
+        if not self._rule_index:
+            msg = f'sdfs: step2 needs a two-input SDFS, this one has {self.n_inputs} inputs'
+            raise SDFSError(msg)
         p = self._flat.tolist()
         log_fs = []
         sides = []
