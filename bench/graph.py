@@ -13,6 +13,8 @@ scenario, controller, duration), so the ratios hold on a loaded machine:
   the episode outcome (finished/fallen), command timeouts and whether the plant kept to the wall
   clock (k periods took at least (k - 1) Ts). A real-time fall is reported here, never accepted
   by a test (the real-time e2e test moved here).
+* ``--rt-priority N``: realtime multi-process once more with every node process on SCHED_FIFO
+  (``run_graph(rt_priority=N)``, ``chrt -f N``): what a robot runs its control processes at;
 * pingpong: round trip of a std_msgs/Header to an echo node in another process (one hop each
   way, both on the same executor), p50/p99/max: the floor under the four-hop real-time chain;
 * ``ratios``: events over single per run, and each lockstep RTF over the core runner's RTF of
@@ -58,14 +60,15 @@ def core_speed(controller: str, scenario: str, duration_s: float) -> dict[str, A
 
 
 def graph_run(controller: str, scenario: str, duration_s: float, mode: str,
-              runner: str, *, executor: str = 'events') -> dict[str, Any]:
+              runner: str, *, executor: str = 'events',
+              rt_priority: int | None = None) -> dict[str, Any]:
     """One graph episode; RTF from the plant's own wall time, latency stats from its status."""
     from balancebot_bringup.graph import GraphConfig
     from balancebot_bringup.runners import run_graph
 
     result = run_graph(GraphConfig(controller=controller, scenario=scenario, mode=mode,
                                    duration_s=duration_s), runner=runner, executor=executor,
-                       timeout_s=600.0)
+                       timeout_s=600.0, rt_priority=rt_priority)
     status = result['status']
     wall = status.get('wall_s')
     sim = float(status.get('t_s') or 0.0)
@@ -196,6 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, default=5.0, help='episode length, s')
     ap.add_argument('--executors', nargs='+', choices=('events', 'single'),
                     default=['events', 'single'])
+    ap.add_argument('--rt-priority', type=int, default=None,
+                    help='also run realtime multi-process with every node process on '
+                         'SCHED_FIFO at this priority (realtime_multi_fifo; needs chrt and '
+                         'CAP_SYS_NICE)')
     ap.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)   # pingpong's peer
     args = ap.parse_args(argv)
     if args.echo:
@@ -211,6 +218,11 @@ def main(argv: list[str] | None = None) -> int:
         out[f'{mode}_{runner}'] = {
             ex: graph_run(args.controller, args.scenario, args.duration, mode, runner,
                           executor=ex) for ex in args.executors}
+    if args.rt_priority is not None:
+        out['realtime_multi_fifo'] = {
+            ex: {**graph_run(args.controller, args.scenario, args.duration, 'realtime', 'multi',
+                             executor=ex, rt_priority=args.rt_priority),
+                 'rt_priority': args.rt_priority} for ex in args.executors}
     out['pingpong_two_processes'] = {ex: pingpong(ex) for ex in args.executors}
     out['core_after'] = core_speed(args.controller, args.scenario, args.duration)
     out['load_1min_after'] = os.getloadavg()[0]
@@ -229,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'graph benchmark: {args.controller} on {args.scenario}, {args.duration} s episodes, '
           f"load {out['load_1min_before']:.2f} -> {out['load_1min_after']:.2f} "
           f"on {out['cpus']} cpus")
-    for key in ('core', *(f'{m}_{r}' for m, r in RUNS), 'core_after'):
+    fifo = ('realtime_multi_fifo',) if 'realtime_multi_fifo' in out else ()
+    for key in ('core', *(f'{m}_{r}' for m, r in RUNS), *fifo, 'core_after'):
         rows = out[key] if 'real_time_factor' not in out[key] else {'': out[key]}
         for ex, r in rows.items():
             rtf = r.get('real_time_factor')

@@ -24,6 +24,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -215,18 +216,29 @@ class MultiProcessRunner:
     """Each node its own process (see module docstring)."""
 
     def __init__(self, specs: Sequence[NodeSpec], log_dir: Path | str | None = None,
-                 env: dict[str, str] | None = None, executor: str | None = None) -> None:
+                 env: dict[str, str] | None = None, executor: str | None = None,
+                 rt_priority: int | None = None) -> None:
+        if rt_priority is not None and not 1 <= int(rt_priority) <= 99:
+            msg = f'rt_priority must be a SCHED_FIFO priority 1..99, got {rt_priority!r}'
+            raise RunnerError(msg)
+        self.rt_priority = None if rt_priority is None else int(rt_priority)
         self.specs = list(specs)
         self._tmp = tempfile.TemporaryDirectory(prefix='balancebot-graph-')
         self.log_dir = Path(log_dir) if log_dir is not None else Path(self._tmp.name)
         self.env = dict(os.environ if env is None else env)
         if executor is not None or EXECUTOR_ENV in self.env:
-            try:
-                self.env[EXECUTOR_ENV] = executor_kind(executor if executor is not None
-                                                       else self.env[EXECUTOR_ENV])
-            except ExecutorChoiceError as exc:
-                raise RunnerError(str(exc)) from None
+            source = 'executor' if executor is not None else EXECUTOR_ENV
+            value = executor if executor is not None else self.env[EXECUTOR_ENV]
+            if value not in EXECUTORS:
+                msg = f'{source} must be one of {EXECUTORS}, got {value!r}'
+                raise RunnerError(msg)
+            self.env[EXECUTOR_ENV] = value
         self.executor_kind = self.env.get(EXECUTOR_ENV, executor_kind(None))
+        if self.rt_priority is not None:
+            # OpenBLAS worker threads (scipy, in the branch nodes) busy-wait for work; on
+            # SCHED_FIFO they inherit the priority and nothing can preempt them: two branch
+            # processes at 95 % CPU starved the whole machine (load 55). No BLAS threads then.
+            self.env.setdefault('OPENBLAS_NUM_THREADS', '1')
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: dict[str, Any] = {}
         self.returncodes: dict[str, int] = {}
@@ -235,7 +247,8 @@ class MultiProcessRunner:
         """Command line of one node (parameters through a generated params file)."""
         params_file = Path(self._tmp.name) / f'{spec.name}.params.yaml'
         params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': spec.parameters}}))
-        cmd = [str(executable_path(spec.package, spec.executable)), '--ros-args',
+        exe = str(executable_path(spec.package, spec.executable))
+        cmd = [*self.rt_prefix(), exe, '--ros-args',
                '-r', f'__node:={spec.name}', '--params-file', str(params_file)]
         for src, dst in spec.remappings:
             cmd += ['-r', f'{src}:={dst}']
@@ -264,6 +277,22 @@ class MultiProcessRunner:
     def dead(self) -> dict[str, int]:
         """Nodes whose process has exited (name -> return code)."""
         return {name: p.returncode for name, p in self.procs.items() if p.poll() is not None}
+
+    def rt_prefix(self) -> list[str]:
+        """``chrt -f <rt_priority>`` (node process and its DDS threads on SCHED_FIFO), or [].
+
+        SCHED_FIFO is what a robot's control processes run at. The kernel's RT throttling
+        (``sched_rt_runtime_us``, 95 % here) keeps the machine responsive; a node fails to start
+        (a dead node, its log says why) when the scheduler refuses (no CAP_SYS_NICE or
+        RLIMIT_RTPRIO).
+        """
+        if self.rt_priority is None:
+            return []
+        chrt = shutil.which('chrt')
+        if chrt is None:
+            msg = 'rt_priority needs chrt (util-linux) on PATH'
+            raise RunnerError(msg)
+        return [chrt, '-f', str(self.rt_priority)]
 
     def signal_node(self, name: str, sig: int = signal.SIGKILL) -> None:
         """Send ``sig`` to one node's process (tests: kill the fusion)."""
@@ -358,8 +387,13 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
               bag: Path | str | None = None,
               timeout_s: float = 300.0, log_dir: Path | str | None = None,
               duration_s: float | None = None,
-              extra_nodes: Sequence[NodeSpec] = ()) -> dict[str, Any]:
+              extra_nodes: Sequence[NodeSpec] = (),
+              rt_priority: int | None = None) -> dict[str, Any]:
     """Run one episode of the graph (optionally recorded); returns status, bag, note, timing.
+
+    ``rt_priority`` (multi-process, mode realtime only): every node process on SCHED_FIFO at
+    that priority (:meth:`MultiProcessRunner.rt_prefix`, with ``OPENBLAS_NUM_THREADS=1``).
+    Refused in lockstep (a flat-out graph that nothing can preempt; docs/realtime.md).
 
     Waits for the plant's final status (source sim) or ``duration_s`` of wall time (serial).
     ``executor`` (``events``/``single``; None: ``$BALANCEBOT_EXECUTOR``, else ``events``) spins
@@ -373,6 +407,10 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
     from balancebot_bringup.recorder import BagRecorder
 
     one = runner == 'one'
+    if rt_priority is not None and (one or config.mode != 'realtime'):
+        msg = (f'rt_priority {rt_priority} is for the multi-process realtime graph only '
+               f'(runner {runner!r}, mode {config.mode!r})')
+        raise RunnerError(msg)
     # Recording a multi-process sim graph: the plant waits for ~/reset until the recorder's
     # subscriptions matched every publisher (best-effort sensor samples published before that are
     # lost to the bag: the first 183 of 1001 in one measured run), see start_held_plant.
@@ -385,7 +423,8 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
     specs = build_graph(config, extra_nodes)
     note = graph_note(config)
     graph: Any = (OneProcessRunner(specs, executor=executor) if one
-                  else MultiProcessRunner(specs, log_dir=log_dir, executor=executor))
+                  else MultiProcessRunner(specs, log_dir=log_dir, executor=executor,
+                                          rt_priority=rt_priority))
     context = Context()
     rclpy.init(context=context)
     spin = make_executor(context, executor)

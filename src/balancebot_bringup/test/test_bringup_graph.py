@@ -215,3 +215,36 @@ def test_launch_tuner_argument_appends_the_tuner_node(monkeypatch, tuner):
 def test_tuner_graph_config_rejects_graphs_the_tuner_cannot_drive(config, match):
     with pytest.raises(GraphError, match=match):
         tuner_graph_config(config)
+
+
+def test_rt_priority_runs_node_processes_under_chrt_and_only_in_realtime(tmp_path):
+    import shutil
+
+    from balancebot_bringup.runners import MultiProcessRunner, RunnerError, run_graph
+
+    specs = build_graph(GraphConfig(controller='lqr', mode='realtime'))
+    fifo = MultiProcessRunner(specs, log_dir=tmp_path, rt_priority=20)
+    if shutil.which('chrt') is not None:
+        assert fifo.command(specs[0])[:3] == [shutil.which('chrt'), '-f', '20']
+    assert MultiProcessRunner(specs, log_dir=tmp_path).rt_prefix() == []
+    for bad in (0, 100):
+        with pytest.raises(RunnerError, match=rf'SCHED_FIFO priority 1\.\.99, got {bad}'):
+            MultiProcessRunner(specs, log_dir=tmp_path, rt_priority=bad)
+    for config, runner in ((GraphConfig(controller='lqr', mode='lockstep'), 'multi'),
+                           (GraphConfig(controller='lqr', mode='realtime'), 'one')):
+        with pytest.raises(RunnerError, match='multi-process realtime graph only'):
+            run_graph(config, runner=runner, rt_priority=20)
+
+
+def test_multiprocess_runner_passes_the_executor_to_every_node_process(tmp_path, monkeypatch):
+    from balancebot_bringup.runners import MultiProcessRunner, RunnerError
+    from balancebot_node_helpers.node_main import EXECUTOR_ENV
+
+    specs = build_graph(GraphConfig(controller='lqr'))
+    monkeypatch.delenv(EXECUTOR_ENV, raising=False)
+    assert MultiProcessRunner(specs, log_dir=tmp_path, executor='single').env[EXECUTOR_ENV] == (
+        'single')
+    assert EXECUTOR_ENV not in MultiProcessRunner(specs, log_dir=tmp_path).env   # default
+    monkeypatch.setenv(EXECUTOR_ENV, 'fast')
+    with pytest.raises(RunnerError, match=r"BALANCEBOT_EXECUTOR must be one of.*'fast'"):
+        MultiProcessRunner(specs, log_dir=tmp_path)
