@@ -454,13 +454,26 @@ def literal_eta() -> dict[str, float]:
     return {k: hi for k, (_, hi) in ETA_BOUNDS.items()}
 
 
+@functools.lru_cache(maxsize=32)
+def _parsed_yaml(path: str, mtime_ns: int, size: int) -> Any:
+    """YAML of ``path``, cached per file version (path, mtime, size).
+
+    The batched engine builds thousands of controllers; one parse cost ~4 ms.
+    """
+    del mtime_ns, size   # cache key only
+    import yaml
+
+    return yaml.safe_load(Path(path).read_text())
+
+
 def load_eta(path: Path | str, branch: str) -> dict[str, float]:
     """Read ``{<branch>_dflc: {ros__parameters: {eta_w, eta_c, eta_sigma}}}`` from ``path``."""
     import yaml
 
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text())
+        st = p.stat()
+        data = _parsed_yaml(str(p.absolute()), st.st_mtime_ns, st.st_size)
     except (OSError, yaml.YAMLError) as exc:
         msg = f'cannot read learning rates from {p}: {exc}'
         raise LearningError(msg) from None
