@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from balancebot_node_helpers.cli import ArgumentParser
 
 from balancebot_tuner.executors import (
     add_executor_arguments,
@@ -372,7 +373,7 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
 
 def build_parser() -> argparse.ArgumentParser:
     """CLI options (module docstring)."""
-    p = argparse.ArgumentParser(prog='python -m balancebot_tuner.compare', description=__doc__,
+    p = ArgumentParser(prog='python -m balancebot_tuner.compare', description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--scenarios', nargs='+', default=['case1', 'case2'])
     p.add_argument('--controllers', nargs='+', default=None,

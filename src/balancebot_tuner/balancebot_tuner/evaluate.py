@@ -36,6 +36,7 @@ from concurrent.futures import Executor
 from typing import Any
 
 import numpy as np
+from balancebot_node_helpers.cli import ArgumentParser
 
 from balancebot_tuner import cli
 from balancebot_tuner.batch_episode import EpisodeJob
@@ -148,7 +149,7 @@ def format_summary(result: Mapping[str, Any]) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the evaluate CLI."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog=PROG, description='Run a controller on a scenario over N seeds and report metrics '
         '(docs/metrics.md).')
     cli.add_controller_arguments(parser)

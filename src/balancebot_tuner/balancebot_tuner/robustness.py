@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from balancebot_node_helpers.cli import ArgumentParser
 
 from balancebot_tuner import cli
 from balancebot_tuner.batch_episode import EpisodeJob
@@ -446,7 +447,7 @@ def parse_ranges(pairs: Sequence[str]) -> dict[str, tuple[float, float]]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the robustness CLI."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog=PROG, description='Monte Carlo over a plant family and the region of attraction '
         'of each controller (docs/robustness.md).')
     parser.add_argument('--controllers', nargs='+', required=True, metavar='NAME')

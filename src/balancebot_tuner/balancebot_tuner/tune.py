@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from balancebot_node_helpers.cli import ArgumentParser
 
 from balancebot_tuner.checkpoint import (
     CheckpointError,
@@ -191,7 +192,7 @@ def load_runner(spec: str | None) -> Callable[..., Any] | None:
 
 def make_parser() -> argparse.ArgumentParser:
     """Argument parser of the tune CLI."""
-    p = argparse.ArgumentParser(prog='python -m balancebot_tuner.tune', description=__doc__,
+    p = ArgumentParser(prog='python -m balancebot_tuner.tune', description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--scenario', nargs='+', default=['case1'],
                    help='scenario name(s) or YAML path(s); J is averaged over all')
