@@ -133,7 +133,7 @@ def test_firmware_watchdog_in_simavr(simavr: tuple[Path, Path]) -> None:
     assert len(off) == 2 and all(abs(t - t_trip) < 1000 for t in off)
 
 
-def test_firmware_tilt_failsafe_in_simavr(simavr: tuple[Path, Path]) -> None:
+def _tilt_session(simavr: tuple[Path, Path]) -> tuple[list, list]:
     s = Session(*simavr, seconds=2.6, tilt_at=1.2)
     _configure(s)
     while s.proc.poll() is None and time.monotonic() - s.t0 < 2.5:
@@ -142,11 +142,22 @@ def test_firmware_tilt_failsafe_in_simavr(simavr: tuple[Path, Path]) -> None:
             s.send(p.PwmFrame(80, 80, 0))
             time.sleep(0.01)
     pins = s.finish()
-    faults = s.of(p.FaultFrame)
-    tilt = [f for f in faults if f.raised & p.Fault.TILT]
-    assert len(tilt) == 1 and tilt[0].t_us > 1_200_000
-    # The motors ran on the commands before the tilt and are off from the TILT fault on (a
-    # host stall > 100 ms on this loaded machine may also trip the watchdog: not asserted).
+    return pins, s.of(p.FaultFrame)
+
+
+def test_firmware_tilt_failsafe_in_simavr(simavr: tuple[Path, Path]) -> None:
+    # A host stall > 100 ms on a loaded machine trips the board watchdog before the tilt: the
+    # motors are then already off and the TILT cut-off is not observable in that run. Such a run
+    # is inconclusive and repeated (at most 3 runs); the assertions hold for a conclusive one.
+    for _ in range(3):
+        pins, faults = _tilt_session(simavr)
+        tilt = [f for f in faults if f.raised & p.Fault.TILT]
+        assert len(tilt) == 1 and tilt[0].t_us > 1_200_000
+        if not [f for f in faults if f.raised & p.Fault.WATCHDOG and f.t_us < tilt[0].t_us]:
+            break
+    else:
+        pytest.fail('the board watchdog tripped before the tilt in 3 runs (host stalls)')
+    # The motors ran on the commands before the tilt and are off from the TILT fault on.
     on = [t for pin, level, t in pins if level == 1 and pin == LEFT_IN1 and t < tilt[0].t_us]
     assert on
     off = [t for pin, level, t in pins if level == 0 and pin == LEFT_IN1 and t > on[-1]]
