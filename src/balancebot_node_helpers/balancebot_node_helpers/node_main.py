@@ -115,12 +115,18 @@ def spin_forever(executor: Any) -> None:
     that never completes, ``EVENTS_SPIN_SLICE_S`` at a time; each slice dispatches every
     event that arrives in it (unlike ``spin_once``, which returns after one callback).
     """
-    if is_events_executor(executor):
-        while True:   # each slice raises ExternalShutdownException once the context is down
-            spin_slice(executor, EVENTS_SPIN_SLICE_S)
-    executor.spin()   # SingleThreadedExecutor: returns once the context is down
+    import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    if is_events_executor(executor):
+        # A slice usually raises ExternalShutdownException once the context is down; when the
+        # signal lands between slices it just returns, so the loop also checks the context
+        # (seen in CI: a node kept slicing after SIGINT and never exited).
+        context = getattr(executor, 'context', None)
+        while rclpy.ok(context=context):
+            spin_slice(executor, EVENTS_SPIN_SLICE_S)
+    else:
+        executor.spin()   # SingleThreadedExecutor: returns once the context is down
     raise ExternalShutdownException
 
 
@@ -163,7 +169,20 @@ def is_shutdown_race(exc: BaseException, context: Any = None) -> bool:
     import rclpy
 
     text = str(exc)
-    return not rclpy.ok(context=context) and any(s in text for s in SHUTDOWN_RACE_MESSAGES)
+    if not any(s in text for s in SHUTDOWN_RACE_MESSAGES):
+        return False
+    # The executor can see the context invalid a moment before rclpy.ok() turns False (the
+    # signal handler is still shutting down: seen in CI); give the shutdown a second to land.
+    end = time.monotonic() + SHUTDOWN_RACE_WAIT_S
+    while rclpy.ok(context=context):
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+#: How long :func:`is_shutdown_race` waits for a shutdown in progress to show, s.
+SHUTDOWN_RACE_WAIT_S = 1.0
 
 
 #: What rclpy raises when the context was shut down under a running executor (is_shutdown_race).
