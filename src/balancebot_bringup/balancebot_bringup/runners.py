@@ -5,8 +5,10 @@
 * :class:`MultiProcessRunner`: each node its own process, started from
   ``install/<pkg>/lib/<pkg>/<exe> --ros-args -r __node:=<name> --params-file <file>``, stopped
   with SIGINT (then SIGTERM/SIGKILL if it hangs); :meth:`MultiProcessRunner.dead` reports nodes
-  that exited on their own. ``executor=`` is passed to every node process as
-  ``BALANCEBOT_EXECUTOR``.
+  that exited on their own. Each node process gets SIGTERM when the runner dies (Linux parent
+  death signal, util-linux ``setpriv --pdeathsig``, :meth:`MultiProcessRunner.death_prefix`),
+  so a killed runner leaves no node behind (and no bridge driving motors). ``executor=`` is
+  passed to every node process as ``BALANCEBOT_EXECUTOR``.
 
 Executor (``executor=`` of both runners and :func:`run_graph`, ``--executor`` of the CLI):
 ``events`` (rclpy's experimental ``EventsExecutor``, the default) or ``single``
@@ -248,7 +250,7 @@ class MultiProcessRunner:
         params_file = Path(self._tmp.name) / f'{spec.name}.params.yaml'
         params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': spec.parameters}}))
         exe = str(executable_path(spec.package, spec.executable))
-        cmd = [*self.rt_prefix(), exe, '--ros-args',
+        cmd = [*self.rt_prefix(), *self.death_prefix(), exe, '--ros-args',
                '-r', f'__node:={spec.name}', '--params-file', str(params_file)]
         for src, dst in spec.remappings:
             cmd += ['-r', f'{src}:={dst}']
@@ -293,6 +295,17 @@ class MultiProcessRunner:
             msg = 'rt_priority needs chrt (util-linux) on PATH'
             raise RunnerError(msg)
         return [chrt, '-f', str(self.rt_priority)]
+
+    @staticmethod
+    def death_prefix() -> list[str]:
+        """``setpriv --pdeathsig TERM``: the node gets SIGTERM when the runner process dies.
+
+        Without it a runner killed by SIGKILL (a CI timeout, an OOM kill) leaves its node processes
+        running on the domain. The signal survives the ``exec`` of the node (and of ``chrt``).
+        Empty when ``setpriv`` is missing (not Linux/util-linux): then nothing changes.
+        """
+        setpriv = shutil.which('setpriv')
+        return [] if setpriv is None else [setpriv, '--pdeathsig', 'TERM']
 
     def signal_node(self, name: str, sig: int = signal.SIGKILL) -> None:
         """Send ``sig`` to one node's process (tests: kill the fusion)."""
