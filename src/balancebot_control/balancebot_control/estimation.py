@@ -14,6 +14,9 @@ Two independent pieces, so the ROS ``imu_filter`` node can use the tilt part alo
   encoders are zeroed at power-on wherever it stands).
 
 :class:`StateEstimator` combines them per :class:`SensorSample` (balancebot_sim.simulator).
+Without encoders (scenario ``sensors.encoders`` false, the paper's prototype) the odometry is
+replaced by :class:`~.wheel_estimator.WheelMomentumEstimator`: x and x_dot from the tilt estimate
+and the commanded torque (docs/encoderless.md); it needs the command passed to :meth:`update`.
 Optionally (``accel_compensation``) it removes the IMU's predicted linear acceleration from the
 accelerometer, using the last command, the actuator model and the plant model
 (docs/estimation.md, "Accelerometer compensation").
@@ -31,6 +34,7 @@ from typing import Any, Protocol
 from balancebot_control.complementary import ComplementaryError, ComplementaryFilter
 from balancebot_control.interfaces import Observation
 from balancebot_control.kalman import KalmanError, TiltKalmanFilter
+from balancebot_control.wheel_estimator import WheelEstimatorError, WheelMomentumEstimator
 
 FILTERS = ('kalman', 'complementary')
 PITCH_AXIS = 1  # gyro index of the rate about body +y
@@ -243,6 +247,13 @@ class StateEstimator:
         self.tilt = TiltEstimator(**options)
         self.odometry = WheelOdometry(scenario.plant.wheel_radius_m,
                                       scenario.initial_state.x_m, odometry_origin)
+        # No encoders: x, x_dot from the tilt and the commanded torque (module doc).
+        self.encoders = bool(getattr(sensors, 'encoders', True))
+        self.wheels: WheelMomentumEstimator | None = None
+        if not self.encoders:
+            init = scenario.initial_state
+            self.wheels = WheelMomentumEstimator(scenario.plant, scenario.actuator,
+                                                 self.sample_time_s, init.x_m, init.x_dot_mps)
         self._last_t: float | None = None
         self._last_obs: Observation | None = None
 
@@ -250,6 +261,8 @@ class StateEstimator:
         """Restart both parts (call with every ``Simulator.reset``)."""
         self.tilt.reset()
         self.odometry.reset()
+        if self.wheels is not None:
+            self.wheels.reset()
         self._last_t = None
         self._last_obs: Observation | None = None
         self._prev_wheel_speed = 0.0
@@ -289,9 +302,12 @@ class StateEstimator:
         # First sample (just released, nothing commanded yet): no prior, so solve
         # tilt = accel tilt after the full-model compensation by fixed point, in both modes.
         ax, az = float(sample.accel_mps2[0]), float(sample.accel_mps2[2])
-        x_dot = self.odometry.wheel_radius_m * (
-            0.5 * (float(sample.wheel_velocity_rad_s[0]) + float(sample.wheel_velocity_rad_s[1]))
-            + theta_dot)
+        if self.wheels is None:
+            x_dot = self.odometry.wheel_radius_m * (
+                0.5 * (float(sample.wheel_velocity_rad_s[0])
+                       + float(sample.wheel_velocity_rad_s[1])) + theta_dot)
+        else:
+            x_dot = self.wheels.x_dot0_mps
         theta = accel_pitch_rad(ax, az)
         dyn = (0.0, 0.0)
         for _ in range(8):
@@ -303,10 +319,14 @@ class StateEstimator:
         """Fuse one :class:`SensorSample` and return the estimated state.
 
         ``torque_nm``: the wheel torque commanded over the period that ended at this sample
-        (used only with ``accel_compensation``; None skips the compensation).
+        (used with ``accel_compensation``, where None skips the compensation, and without
+        encoders, where None means nothing commanded yet, 0).
         """
         t = float(sample.t_s)
-        wheels = (*sample.wheel_angle_rad, *sample.wheel_velocity_rad_s)
+        wheels = (*sample.wheel_angle_rad, *sample.wheel_velocity_rad_s) if self.encoders else ()
+        if torque_nm is not None and not math.isfinite(float(torque_nm)):
+            msg = f'torque command is not finite: {torque_nm!r}'
+            raise EstimationError(msg)
         if not (math.isfinite(t) and all(math.isfinite(float(v)) for v in wheels)):
             msg = (f'sensor sample is not finite: t_s={sample.t_s!r}, wheel_angle_rad='
                    f'{tuple(sample.wheel_angle_rad)!r}, wheel_velocity_rad_s='
@@ -323,6 +343,15 @@ class StateEstimator:
             dyn = self._dynamic_accel(sample, dt, 0.0 if torque_nm is None else torque_nm)
         theta, theta_dot, _ = self.tilt.update(sample.accel_mps2, sample.gyro_radps, dt, dyn)
         self._last_t = t
+        if self.wheels is not None:
+            try:
+                x, x_dot = self.wheels.update(t, theta, theta_dot, torque_nm)
+            except WheelEstimatorError as exc:  # pragma: no cover - inputs checked above
+                raise EstimationError(str(exc)) from None
+            self._prev_wheel_speed = self.wheels.wheel_rel_speed_radps
+            obs = Observation(t, x, x_dot, theta, theta_dot)
+            self._last_obs = obs
+            return obs
         x, x_dot = self.odometry.update(sample.wheel_angle_rad, sample.wheel_velocity_rad_s,
                                         theta, theta_dot)
         self._prev_wheel_speed = 0.5 * (float(sample.wheel_velocity_rad_s[0])

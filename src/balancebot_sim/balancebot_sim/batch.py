@@ -61,8 +61,13 @@ class BatchSample:
     gyro_y : pitch-rate gyro, rad/s (bias and noise included).
     wheel_angle_rad, wheel_velocity_rad_s : encoder angle relative to the body and its finite
         difference (both wheels read the same in the planar model).
+        NaN in the rows without encoders (``sensors.encoders`` false; counts 0 there).
     accel_mps2, gyro_radps (B, 3), accel_raw, gyro_raw (B, 3) int16, encoder_counts (B,) int64:
         only with ``full_sensors`` (else None).
+    torque_cmd_nm : the command each row was given by the :meth:`BatchSimulator.step` that
+        produced this sample (before any command delay; 0 at reset). The controller's own
+        knowledge, carried here so that the batched estimator of an encoder-less robot gets it
+        (balancebot_control.batch_estimation); None only for samples built elsewhere.
     """
 
     t_s: Array
@@ -76,6 +81,7 @@ class BatchSample:
     accel_raw: NDArray[np.int16] | None = None
     gyro_raw: NDArray[np.int16] | None = None
     encoder_counts: NDArray[np.int64] | None = None
+    torque_cmd_nm: Array | None = None
 
 
 def _row_constants(sc: Scenario) -> dict[str, float]:
@@ -107,7 +113,7 @@ def _row_constants(sc: Scenario) -> dict[str, float]:
         'kg': GYRO_LSB_PER_DPS[s.gyro_range_dps] * 180.0 / math.pi,
         'cpr': float(s.encoder_counts_per_rev), 'c2r': 2.0 * math.pi / s.encoder_counts_per_rev,
         'sg': sc.noise.sensor_std, 'sa': sc.noise.sensor_std * p.gravity_mps2,
-        'quantize': float(s.quantize),
+        'quantize': float(s.quantize), 'encoders': float(s.encoders),
     }
 
 
@@ -151,6 +157,7 @@ class BatchSimulator:
         self._all_motor = bool(r['motor'].all())
         self._q_all = bool(r['quantize'].all())
         self._q_none = not r['quantize'].any()
+        self._all_enc = bool(r['encoders'].all())
         # Disturbances, padded to D columns (padding never overlaps: start = end = inf).
         n_dist = max(len(sc.disturbances) for sc in self.scenarios)
         self._n_dist = n_dist
@@ -240,7 +247,7 @@ class BatchSimulator:
         self.fall_time_s = np.where(self.fallen, 0.0, np.nan)
         self._prev_angle: Array | None = None
         x_dd, th_dd = self._accelerations(0.0, *self._body)
-        self.sample = self._measure(x_dd, th_dd, z0)
+        self.sample = self._measure(x_dd, th_dd, z0, np.zeros(n_rows))
         return self.sample
 
     # ------------------------------------------------------------------ state views
@@ -359,8 +366,8 @@ class BatchSimulator:
             out = np.where(self._r['quantize'] > 0.0, out, value)
         return out, raw
 
-    def _measure(self, x_dd: Array, th_dd: Array, z: Array) -> BatchSample:
-        """SensorModel.measure (z: (6, B) normals: gyro x y z, accel x y z)."""
+    def _measure(self, x_dd: Array, th_dd: Array, z: Array, cmd: Array) -> BatchSample:
+        """SensorModel.measure (z: (6, B) normals: gyro x y z, accel x y z); cmd: the command."""
         r = self._r
         s, c = self._sin_t, self._cos_t
         td = self.theta_dot
@@ -386,7 +393,12 @@ class BatchSimulator:
         else:
             velocity = (angle - self._prev_angle) / r['ts']
         self._prev_angle = angle
-        sample = BatchSample(self.t_s, ax, az, gy, angle, velocity)
+        if not self._all_enc:
+            enc = r['encoders'] > 0.0
+            angle = np.where(enc, angle, np.nan)
+            velocity = np.where(enc, velocity, np.nan)
+            count = np.where(enc, count, 0.0)
+        sample = BatchSample(self.t_s, ax, az, gy, angle, velocity, torque_cmd_nm=cmd)
         if self.full_sensors:
             ay, ay_raw = self._quantize(0.0 + sa * z[4], ka)
             gx, gx_raw = self._quantize(self._bias[0] + r['sg'] * z[0], kg)
@@ -439,6 +451,7 @@ class BatchSimulator:
             msg = f'torque_cmd_nm must be finite, got {cmd[bad]!r} in row {bad}'
             raise BatchSimulatorError(msg)
         r = self._r
+        issued = cmd.copy()
         if self._max_delay:
             cmd = self._delayed(cmd)
         ts = r['ts']
@@ -474,7 +487,7 @@ class BatchSimulator:
         for d in self._gusty_cols:
             self._gust[d] = dd['phi'][d] * self._gust[d] + dd['c'][d] * z[N_PROCESS_NORMALS + d]
         x_dd, th_dd = self._accelerations(tau, torque_total, force_total)
-        self.sample = self._measure(x_dd, th_dd, z[N_PROCESS_NORMALS + self._n_dist:])
+        self.sample = self._measure(x_dd, th_dd, z[N_PROCESS_NORMALS + self._n_dist:], issued)
         return self.sample
 
     def _delayed(self, cmd: Array) -> Array:
@@ -572,4 +585,5 @@ class BatchSimulator:
         s = self.sample
         self.sample = BatchSample(*(None if f is None else f[idx] for f in (
             s.t_s, s.accel_x, s.accel_z, s.gyro_y, s.wheel_angle_rad, s.wheel_velocity_rad_s,
-            s.accel_mps2, s.gyro_radps, s.accel_raw, s.gyro_raw, s.encoder_counts)))
+            s.accel_mps2, s.gyro_radps, s.accel_raw, s.gyro_raw, s.encoder_counts,
+            s.torque_cmd_nm)))

@@ -1,7 +1,9 @@
 """ROS 2 plant node: wraps :class:`balancebot_sim.simulator.Simulator` (the very same core).
 
 Publishes the MPU6050 stream ``imu/data_raw`` (sensor_msgs/Imu), the encoders ``joint_states``
-(sensor_msgs/JointState), ``/clock`` (sample time), ``~/ground_truth`` (nav_msgs/Odometry),
+(sensor_msgs/JointState; none when the scenario has ``sensors.encoders: false``, the paper's
+encoder-less prototype: balancebot_control's ``wheel_estimator`` node then publishes estimated
+ones), ``/clock`` (sample time), ``~/ground_truth`` (nav_msgs/Odometry),
 ``~/applied_torque`` (geometry_msgs/WrenchStamped, torque after the actuator model) and the latched
 ``~/episode_status`` (std_msgs/String, one JSON object); consumes ``wheel_torque_cmd``
 (geometry_msgs/WrenchStamped, torque.y = total wheel torque, N*m). Sample k is stamped with its
@@ -364,7 +366,8 @@ class PlantNode(NumericParametersMixin, Node):
             self._clock_pub.publish(clock)
         if not resend:
             self._truth_pub.publish(odometry_msg_from_state(t_ns, sim.state))
-        self._joint_pub.publish(joint_state_msg_from_sample(sample))
+        if self._scenario is None or self._scenario.sensors.encoders:
+            self._joint_pub.publish(joint_state_msg_from_sample(sample))
         self._imu_pub.publish(imu_msg_from_sample(sample, gyro_var=self._gyro_var,
                                                   accel_var=self._accel_var))
         now = time.perf_counter()

@@ -108,6 +108,9 @@ class SensorParams:
     encoder_counts_per_rev : counts per wheel revolution (11-pulse Hall encoder x 4 edges x
         1:50 gearbox = 2200).
     quantize : False reports unquantized (but still noisy) values, for tests and analysis.
+    encoders : False models the paper's prototype, which has no wheel encoders: the samples carry
+        NaN wheel angles/velocities and zero counts, and the estimator builds x, x_dot from the
+        IMU and the commanded torque instead (docs/encoderless.md).
     """
 
     imu_height_m: float = 0.10
@@ -117,6 +120,7 @@ class SensorParams:
     gyro_bias_std_dps: float = 1.0
     encoder_counts_per_rev: int = 2200
     quantize: bool = True
+    encoders: bool = True
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,9 @@ Encoders: the wheel angle RELATIVE TO THE BODY, ``phi_rel = x / r - theta`` (the
 body), referenced so that ``phi_rel = 0`` at ``x = 0, theta = 0``; counts = floor(phi_rel cpr /
 2 pi); velocity = finite difference of the quantized angle over Ts. Both wheels read the same in
 this planar model (left, right), with forward rotation positive on both.
+Without encoders (``sensors.encoders`` false, the paper's prototype) the wheel angles and
+velocities are NaN (no measurement) and the counts 0; the IMU channels are unchanged and the
+random draws are the same (the encoders draw none).
 """
 
 from __future__ import annotations
@@ -165,6 +168,9 @@ class SensorModel:
         velocity = 0.0 if self._prev_angle is None else \
             (angle - self._prev_angle) / self.sample_time_s
         self._prev_angle = angle
+        if not p.encoders:
+            angle = velocity = math.nan
+            count = 0
         return SensorSample(
             t_s=float(t_s),
             accel_mps2=np.array(accel_out),

@@ -10,3 +10,6 @@ actuator: {torque_limit_nm: 2.0, dead_zone_nm: 0.0}
 noise: {process_std: 0.05, sensor_std: 0.03}
 disturbances: [{t_s: 2.0, duration_s: 0.02, torque_nm: 3.0}]
 seed: 0
+# Wheel encoders (not on the paper's prototype): sensors.encoders=false runs without them
+# (docs/encoderless.md).
+sensors: {encoders: true}
