@@ -55,22 +55,27 @@ def _answers(box, k):
     return [m for m in box if stamp_ns(m.header) == k * TS_NS]
 
 
-def test_joint_states_reproduce_the_core_and_wait_for_the_command():
+def _graph(ctx, ex, **params):
+    """Probe (joint_states box, imu/data and wheel_torque_cmd publishers) + the node, matched."""
     from balancebot_control.wheel_estimator_node import WheelEstimatorNode
 
+    probe = Probe(ctx)
+    box = probe.listen(JointState, 'joint_states')
+    pubs = (probe.publisher(Imu, 'imu/data'),
+            probe.publisher(WrenchStamped, 'wheel_torque_cmd', command_qos()))
+    ex.add_node(probe.node)
+    node = WheelEstimatorNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    ex.add_node(node)
+    assert spin_until(ex, lambda: all(p.get_subscription_count() for p in pubs)
+                      and probe.node.count_publishers('joint_states'))
+    return probe, node, box, pubs
+
+
+def test_joint_states_reproduce_the_core_and_wait_for_the_command():
     rows, r = _reference(N)
     with ros_context() as (ctx, ex):
-        probe = Probe(ctx)
-        joints = probe.listen(JointState, 'joint_states')
-        imu = probe.publisher(Imu, 'imu/data')
-        cmd = probe.publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
-        ex.add_node(probe.node)
-        node = WheelEstimatorNode(context=ctx, parameter_overrides=[
-            Parameter('scenario', value='case1'), Parameter('sample_grid_s', value=0.01)])
-        ex.add_node(node)
-        assert spin_until(ex, lambda: imu.get_subscription_count() and
-                          cmd.get_subscription_count() and probe.node.count_publishers(
-                              'joint_states'))
+        probe, node, joints, (imu, cmd) = _graph(ctx, ex, scenario='case1', sample_grid_s=0.01)
         for k, (theta, theta_dot, _u, x, x_dot) in enumerate(rows):
             if k in (3, 11):
                 # The sample comes before the command it needs: no answer until it arrives.
@@ -112,19 +117,8 @@ def test_joint_states_reproduce_the_core_and_wait_for_the_command():
 
 
 def test_without_waiting_a_missing_command_uses_the_newest():
-    from balancebot_control.wheel_estimator_node import WheelEstimatorNode
-
     with ros_context() as (ctx, ex):
-        probe = Probe(ctx)
-        joints = probe.listen(JointState, 'joint_states')
-        imu = probe.publisher(Imu, 'imu/data')
-        cmd = probe.publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
-        ex.add_node(probe.node)
-        node = WheelEstimatorNode(context=ctx, parameter_overrides=[
-            Parameter('wait_for_command', value=False)])
-        ex.add_node(node)
-        assert spin_until(ex, lambda: imu.get_subscription_count() and
-                          cmd.get_subscription_count())
+        _, node, joints, (imu, cmd) = _graph(ctx, ex, wait_for_command=False)
         imu.publish(_imu(0, 0.0, 0.0))
         assert spin_until(ex, lambda: _answers(joints, 0))
         cmd.publish(make_wrench(0, 1.0))
