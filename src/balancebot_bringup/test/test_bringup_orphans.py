@@ -13,11 +13,21 @@ from balancebot_bringup.graph import GraphConfig, build_graph
 from balancebot_bringup.runners import MultiProcessRunner, executable_path
 
 RUNNER_SCRIPT = """
-import sys, time
+import time
+import rclpy
+from rclpy.context import Context
 from balancebot_bringup.graph import GraphConfig, build_graph
-from balancebot_bringup.runners import MultiProcessRunner
+from balancebot_bringup.runners import MultiProcessRunner, make_executor, wait_for_nodes
 specs = [s for s in build_graph(GraphConfig(controller='lqr')) if s.name == 'imu_filter']
 runner = MultiProcessRunner(specs).start()
+context = Context()
+rclpy.init(context=context)
+probe = rclpy.create_node('orphan_probe', context=context)
+executor = make_executor(context)
+executor.add_node(probe)
+# Killed only once the node is up (its ~/reset service exists): a SIGTERM during rclpy.init is
+# a different question (the node's own start-up), not the runner's.
+assert wait_for_nodes(probe, executor, ['imu_filter'], 120.0, runner.dead), runner.dead()
 print(runner.procs['imu_filter'].pid, flush=True)
 time.sleep(600)
 """
@@ -30,6 +40,14 @@ def _alive(pid: int) -> bool:
     except FileNotFoundError:
         return False
     return state != 'Z'
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            return f.read()
+    except FileNotFoundError:
+        return b''
 
 
 def test_death_prefix_wraps_the_node_command(tmp_path):
@@ -47,6 +65,7 @@ def test_killed_runner_takes_its_nodes_down():
     try:
         node_pid = int(runner.stdout.readline())
         assert _alive(node_pid)
+        assert b'setpriv' not in _cmdline(node_pid)
         runner.send_signal(signal.SIGKILL)
         runner.wait(timeout=10)
         end = time.monotonic() + 60.0
