@@ -9,7 +9,8 @@ scalar estimator): ``accel_compensation``, and a batch mixing Kalman and complem
 
 Rows without encoders (scenario ``sensors.encoders`` false) replace the odometry by the
 x-momentum estimate of :class:`~.wheel_estimator.WheelMomentumEstimator` (same expressions, same
-order; the DC-motor actuator rows call the scalar actuator model row by row). They need the
+order; the DC-motor actuator rows call the scalar actuator model row by row), read through the
+odometry as virtual encoder readings like the scalar estimator's. They need the
 command of the period that ended at the sample: ``torque_nm`` of :meth:`update`, else the
 sample's ``torque_cmd_nm`` (set by balancebot_sim.batch.BatchSimulator.step).
 
@@ -174,6 +175,11 @@ class BatchStateEstimator:
                 self._complementary(z, gyro, dt)
         self._last_t = t
         theta, theta_dot = self.angle, self.rate
+        if self._any_free:
+            self._wheels(first, dt, cmd, theta, theta_dot)
+            wr = p['wr']
+            angle_w = np.where(free, self._wx / wr - theta, angle_w)
+            vel_w = np.where(free, self._wv / wr - theta_dot, vel_w)
         r = p['r']
         x = r * (angle_w + theta)
         if self._any_start:
@@ -186,10 +192,6 @@ class BatchStateEstimator:
         obs[:, 1] = r * (vel_w + theta_dot)
         obs[:, 2] = theta
         obs[:, 3] = theta_dot
-        if self._any_free:
-            self._wheels(first, dt, cmd, theta, theta_dot)
-            obs[:, 0] = np.where(free, self._wx, obs[:, 0])
-            obs[:, 1] = np.where(free, self._wv, obs[:, 1])
         return obs
 
     def _wheels(self, first: bool, dt: Array, cmd: Array, theta: Array,

@@ -15,8 +15,10 @@ Two independent pieces, so the ROS ``imu_filter`` node can use the tilt part alo
 
 :class:`StateEstimator` combines them per :class:`SensorSample` (balancebot_sim.simulator).
 Without encoders (scenario ``sensors.encoders`` false, the paper's prototype) the odometry is
-replaced by :class:`~.wheel_estimator.WheelMomentumEstimator`: x and x_dot from the tilt estimate
-and the commanded torque (docs/encoderless.md); it needs the command passed to :meth:`update`.
+fed by :class:`~.wheel_estimator.WheelMomentumEstimator`: x and x_dot from the tilt estimate and
+the commanded torque (docs/encoderless.md), handed to the odometry as virtual encoder readings
+(the ROS graph's ``wheel_estimator`` node publishes the same); it needs the command passed to
+:meth:`update`.
 Optionally (``accel_compensation``) it removes the IMU's predicted linear acceleration from the
 accelerometer, using the last command, the actuator model and the plant model
 (docs/estimation.md, "Accelerometer compensation").
@@ -343,19 +345,16 @@ class StateEstimator:
             dyn = self._dynamic_accel(sample, dt, 0.0 if torque_nm is None else torque_nm)
         theta, theta_dot, _ = self.tilt.update(sample.accel_mps2, sample.gyro_radps, dt, dyn)
         self._last_t = t
+        angles, rates = sample.wheel_angle_rad, sample.wheel_velocity_rad_s
         if self.wheels is not None:
             try:
-                x, x_dot = self.wheels.update(t, theta, theta_dot, torque_nm)
+                self.wheels.update(t, theta, theta_dot, torque_nm)
             except WheelEstimatorError as exc:  # pragma: no cover - inputs checked above
                 raise EstimationError(str(exc)) from None
-            self._prev_wheel_speed = self.wheels.wheel_rel_speed_radps
-            obs = Observation(t, x, x_dot, theta, theta_dot)
-            self._last_obs = obs
-            return obs
-        x, x_dot = self.odometry.update(sample.wheel_angle_rad, sample.wheel_velocity_rad_s,
-                                        theta, theta_dot)
-        self._prev_wheel_speed = 0.5 * (float(sample.wheel_velocity_rad_s[0])
-                                        + float(sample.wheel_velocity_rad_s[1]))
+            phi, phi_dot = self.wheels.wheel_readings()
+            angles, rates = (phi, phi), (phi_dot, phi_dot)
+        x, x_dot = self.odometry.update(angles, rates, theta, theta_dot)
+        self._prev_wheel_speed = 0.5 * (float(rates[0]) + float(rates[1]))
         obs = Observation(t, x, x_dot, theta, theta_dot)
         self._last_obs = obs
         return obs

@@ -30,6 +30,12 @@ enter :math:`\dot p`, so it causes no estimate error; anything that pushes the r
 (process noise on x, fans, a slope, model error in the torque) is not observable without a
 wheel or ground reference and makes ``x_dot`` drift as a random walk and ``x`` as its integral
 (docs/encoderless.md has the measured drift).
+
+The estimate is handed on as virtual encoder readings (:meth:`WheelMomentumEstimator.
+wheel_readings`: the wheel angle and rate relative to the body, ``x / r - theta`` and
+``x_dot / r - theta_dot``), read back by the same tilt-corrected odometry as real encoders
+(``x = r (phi + theta)``), in the episode runner and in the ROS graph alike, so both see the
+same floats.
 """
 
 from __future__ import annotations
@@ -78,6 +84,7 @@ class WheelMomentumEstimator:
         self.x_m = self.x0_m
         self.x_dot_mps = self.x_dot0_mps
         self.momentum = 0.0
+        self.theta_rad = 0.0
         self.theta_dot_radps = 0.0
         self.applied_torque_nm = 0.0
 
@@ -85,6 +92,15 @@ class WheelMomentumEstimator:
     def wheel_rel_speed_radps(self) -> float:
         """Estimated wheel speed relative to the body ``x_dot / r - theta_dot``, rad/s."""
         return self.x_dot_mps / self.r - self.theta_dot_radps
+
+    def wheel_readings(self) -> tuple[float, float]:
+        """Virtual encoder readings of the estimate at the last sample (module doc).
+
+        ``(x / r - theta rad, x_dot / r - theta_dot rad/s)``: the wheel angle and rate relative
+        to the body.
+        """
+        return (self.x_m / self.r - self.theta_rad,
+                self.x_dot_mps / self.r - self.theta_dot_radps)
 
     def update(self, t_s: float, theta_rad: float, theta_dot_radps: float,
                torque_cmd_nm: float | None) -> tuple[float, float]:
@@ -106,6 +122,7 @@ class WheelMomentumEstimator:
         if not self._started:
             self._started = True
             self._last_t = t
+            self.theta_rad = theta
             self.theta_dot_radps = theta_dot
             self.momentum = self.a * self.x_dot_mps + self.b * math.cos(theta) * theta_dot
             return self.x_m, self.x_dot_mps
@@ -123,6 +140,7 @@ class WheelMomentumEstimator:
         v_new = (self.momentum - self.b * math.cos(theta) * theta_dot) / self.a
         self.x_m += 0.5 * dt * (v + v_new)
         self.x_dot_mps = v_new
+        self.theta_rad = theta
         self.theta_dot_radps = theta_dot
         return self.x_m, self.x_dot_mps
 

@@ -173,15 +173,13 @@ class WheelEstimatorNode(Node):
 
     def _estimate(self, key: int, theta: float, theta_dot: float, torque: float | None) -> None:
         t_s = grid_seconds(key, self._grid)
-        x, x_dot = self.core.update(t_s, theta, theta_dot, torque)
+        self.core.update(t_s, theta, theta_dot, torque)
         self._last_ns = key
-        r = self.core.r
+        angle, rate = self.core.wheel_readings()
         out = JointState()
         set_stamp(out.header, key)
         out.header.frame_id = BASE_FRAME
         out.name = list(WHEEL_JOINTS)
-        angle = x / r - theta
-        rate = x_dot / r - theta_dot
         out.position = [angle, angle]
         out.velocity = [rate, rate]
         self.estimated += 1

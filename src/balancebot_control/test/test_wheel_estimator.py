@@ -86,7 +86,7 @@ def test_state_estimator_without_encoders_uses_the_command():
     sim = Simulator(sc, rng=np.random.default_rng(1))
     est = StateEstimator(sc)
     obs = est.update(sim.sample)
-    assert (obs.x_m, obs.x_dot_mps) == (0.2, 0.0)
+    assert (obs.x_m, obs.x_dot_mps) == pytest.approx((0.2, 0.0), abs=1e-15)
     sim.step(1.0)
     pushed = est.update(sim.sample, 1.0).x_dot_mps
     est.reset()
