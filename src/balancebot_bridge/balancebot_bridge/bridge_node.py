@@ -11,7 +11,17 @@ one for the other (no ``plant/*`` topics, no ``~/reset``; ``/clock`` only with `
 * consumes ``wheel_torque_cmd`` (geometry_msgs/WrenchStamped, reliable depth 10, torque.y = total
   wheel torque N*m, + forward, stamped with the sample it answers) and sends the PWM pair from
   :func:`balancebot_bridge.motor_map.torque_to_pwm` at the measured wheel speed;
-* publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period_s``.
+* publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period_s``;
+* **arming**: the board boots disarmed and ignores PWM until armed. ``~/arm``
+  (std_srvs/SetBool: true arms once the board is configured, false disarms) is the only way to
+  arm (``auto_arm``, default false, arms after every configuration: tests and HIL only); every
+  reconnect, board reboot and CONFIG comes back disarmed. **E-stop**: ``~/estop``
+  (std_srvs/Trigger) or any message on ``estop`` (std_msgs/Empty) sends ARM 0 at once (the board
+  cuts the motors on arrival, within one period) and disarms until the next ``~/arm``;
+* **hold mode**: after the board's configuration the bridge sends HOLD_CONFIG (``hold_gains``
+  converted to the board's duty units with the motor map, ``hold_after_s``, ``hold_timeout_s``,
+  ``hold_handback_periods``); with hold on, the host watchdog no longer sends PWM 0 on stale
+  commands (the board balances by itself and stops after ``hold_timeout_s``).
 
 Sample k is stamped with its board time mapped to the node clock: offset = the smallest
 ``t_rx - t_board`` seen (the least-delayed frame), allowed to creep up by ``CLOCK_SLEW`` s/s to
@@ -42,8 +52,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Empty
+from std_srvs.srv import SetBool, Trigger
 
-from balancebot_bridge import motor_map
+from balancebot_bridge import hold, motor_map
 from balancebot_bridge import protocol as p
 from balancebot_bridge.link import SerialLink
 from balancebot_node_helpers import diagnostics
@@ -162,6 +174,11 @@ class SerialBridgeNode(NumericParametersMixin, Node):
                            if gp('publish_clock').value else None)
         self._cmd_sub = self.create_subscription(WrenchStamped, 'wheel_torque_cmd',
                                                  self._on_command, COMMAND_QOS)
+        self._hold = self._hold_config()
+        self._auto_arm = bool(gp('auto_arm').value)
+        self._arm_srv = self.create_service(SetBool, '~/arm', self._on_arm)
+        self._estop_srv = self.create_service(Trigger, '~/estop', self._on_estop_srv)
+        self._estop_sub = self.create_subscription(Empty, 'estop', self._on_estop_msg, 10)
 
         self._lock = threading.Lock()
         self._board_clock = BoardClock()
@@ -193,6 +210,17 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._last_pwm = (0, 0)
         self._rtt_ms: deque[float] = deque(maxlen=WINDOW)
         self._ctrl_ms: deque[float] = deque(maxlen=WINDOW)
+        self._arm_wanted = False
+        self._board_armed = threading.Event()
+        self._hold_acked = False
+        self._hold_sent_s = -math.inf
+        self._board_mode = p.Mode.DISARMED
+        self._mode_changes = 0
+        self._hold_entries = 0
+        self._hold_handbacks = 0
+        self._estops = 0
+        self._commands_disarmed = 0
+        self._stale_events = 0
 
         self._link = SerialLink(
             str(gp('port').value), int(gp('baud_rate').value), self._on_frame,
@@ -288,6 +316,22 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             description='Invert the back-EMF with the measured wheel speed (else the linear map '
                         'duty = torque / stall torque). The measured speed lags by Ts/2, which '
                         'over-delivers alternating torques: see docs/serial-protocol.md.'))
+        d('auto_arm', False, ro('Arm the board after every configuration (tests and the HIL '
+                                'only; on the robot arm explicitly with ~/arm).'))
+        d('hold_after_s', 0.025, ro('Board hold mode: the on-board law balances once the newest '
+                                    'PWM is older than this, s (0: hold off, the board '
+                                    'watchdog stops the motors).',
+                                    floating_point_range=frange(0.0, 1.0)))
+        d('hold_timeout_s', 1.5, ro('Board hold mode: motors off once the newest PWM is older '
+                                    'than this, s (> hold_after_s).',
+                                    floating_point_range=frange(0.02, 5.0)))
+        d('hold_handback_periods', 5, ro('Board hold mode: sample periods over which the output '
+                                         'blends back to the host PWM.',
+                                         integer_range=irange(0, 50)))
+        d('hold_gains', [12.43, 1.05, 0.047], ro(
+            'Board hold law torque gains [N*m/rad tilt, N*m/(rad/s) tilt rate, N*m/(rad/s) '
+            'wheel speed relative to the body] (+ drives forward). Default: the LQR of case1 '
+            'with no position weight, q = (0, 4, 365, 1), r = 1, rewritten on these inputs.'))
 
     def _motor_params(self, **override: Any) -> motor_map.MotorParams:
         gp = self.get_parameter
@@ -316,17 +360,81 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------------------ link
+    def _hold_config(self) -> p.HoldConfigFrame:
+        gp = self.get_parameter
+        after = float(gp('hold_after_s').value)
+        timeout = float(gp('hold_timeout_s').value)
+        gains = [float(v) for v in gp('hold_gains').value]
+        if len(gains) != 3 or not all(math.isfinite(g) for g in gains):
+            msg = f'hold_gains must be 3 finite values, got {gains!r}'
+            raise ValueError(msg)
+        cfg = hold.gains_to_config(
+            *gains, full_duty_torque_nm=self._motor.full_duty_torque_nm,
+            counts_per_rev=int(gp('encoder_counts_per_rev').value),
+            after_ms=round(after * 1000.0), timeout_ms=round(timeout * 1000.0),
+            handback_ticks=int(gp('hold_handback_periods').value),
+            dead_zone=int(gp('pwm_dead_zone').value))
+        check = cfg.check()
+        if check != p.AckResult.OK:
+            msg = f'hold configuration rejected ({check.name}): {cfg}'
+            raise ValueError(msg)
+        return cfg
+
     def _on_connect(self) -> None:
         self._send_config()
 
     def _on_disconnect(self, reason: str) -> None:
         with self._lock:
             self._configured = False
-        self.get_logger().warning(f'board link lost ({reason}); reconnecting')
+            self._hold_acked = False
+            self._arm_wanted = False   # a reconnect comes back disarmed
+            self._board_armed.clear()
+        self.get_logger().warning(f'board link lost ({reason}); reconnecting (disarmed)')
+
+    # -------------------------------------------------------------------------- arming
+    def arm(self, on: bool) -> tuple[bool, str]:
+        """Arm (wait up to 0.5 s for the board's ARMED bit) or disarm; (success, message)."""
+        if not on:
+            self._arm_wanted = False
+            for _ in range(2):
+                self._link.send(p.ArmFrame(0))
+            return True, 'disarm sent'
+        if not (self._link.connected.is_set() and self._configured and self._hold_acked):
+            return False, 'board not connected and configured yet'
+        self._arm_wanted = True
+        self._link.send(p.ArmFrame(1))
+        if self._board_armed.wait(0.5):
+            self.get_logger().info('board armed')
+            return True, 'armed'
+        return False, 'the board did not report ARMED within 0.5 s (retrying)'
+
+    def estop(self, source: str) -> None:
+        """Disarm at once (motors off on the board); stays disarmed until ~/arm."""
+        self._estops += 1
+        self.arm(False)
+        self._last_pwm = (0, 0)
+        self.get_logger().warning(f'E-STOP ({source}): board disarmed')
+
+    def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        response.success, response.message = self.arm(bool(request.data))
+        return response
+
+    def _on_estop_srv(self, _request: Trigger.Request,
+                      response: Trigger.Response) -> Trigger.Response:
+        self.estop('~/estop service')
+        response.success, response.message = True, 'disarmed'
+        return response
+
+    def _on_estop_msg(self, _msg: Empty) -> None:
+        self.estop('estop topic')
 
     def _send_config(self) -> None:
         self._config_seq = self._link.send(self._config)
         self._config_sent_s = time.monotonic()
+
+    def _send_hold(self) -> None:
+        self._link.send(self._hold)
+        self._hold_sent_s = time.monotonic()
 
     def _on_frame(self, frame: p.Frame, t_rx: float) -> None:
         msg = frame.payload
@@ -347,11 +455,26 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             if msg.result == p.AckResult.OK and msg.config == self._config:
                 with self._lock:
                     self._configured = True
+                    self._hold_acked = False
                 self.get_logger().info(f'board configured: {msg.config}')
+                self._send_hold()
             else:
                 self.get_logger().error(
                     f'board rejected the configuration: {p.AckResult(msg.result).name} '
                     f'(applied {msg.config})', throttle_duration_sec=5.0)
+        elif isinstance(msg, p.HoldAckFrame):
+            if msg.result == p.AckResult.OK and msg.config == self._hold:
+                first = not self._hold_acked
+                self._hold_acked = True
+                if first:
+                    self.get_logger().info(f'board hold mode configured: {msg.config}')
+                    if self._auto_arm:
+                        self._arm_wanted = True
+                        self._link.send(p.ArmFrame(1))
+            else:
+                self.get_logger().error(
+                    f'board rejected the hold configuration: {p.AckResult(msg.result).name}',
+                    throttle_duration_sec=5.0)
         elif isinstance(msg, p.FaultFrame):
             self._fault_events += 1
             self._board_faults = msg.faults
@@ -370,6 +493,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             if self._configured:
                 self._board_resets += 1  # an unexpected reboot (brown-out, watchdog, DTR)
             self._configured = False
+            self._hold_acked = False
+            self._arm_wanted = False   # a rebooted board is disarmed: so are we
+            self._board_armed.clear()
             self._board_clock.reset()
             self._seq.reset()
             self._prev_enc = None
@@ -401,6 +527,14 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._prev_enc, self._prev_board_s = enc, board_s
         self._wheel_speed = (float(vel[0]), float(vel[1]))
         self._board_faults, self._board_status = msg.faults, msg.status
+        if msg.status & p.Status.ARMED:
+            self._board_armed.set()
+        else:
+            self._board_armed.clear()
+        if msg.mode != self._board_mode:
+            self._mode_changes += 1
+            self._board_mode = msg.mode
+        self._hold_entries, self._hold_handbacks = msg.hold_entries, msg.hold_handbacks
         self._board_rx_errors = msg.rx_errors
         self._sensor_frames += 1
         self._frames_in_period += 1
@@ -441,6 +575,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         stamp = _stamp_ns(msg.header)
         if stamp < self._last_cmd_stamp:
             return  # older than a command already sent
+        if not self._arm_wanted:
+            self._commands_disarmed += 1   # the board would ignore it anyway
+            return
         with self._lock:
             entry = self._samples.get(stamp)
         if entry is None:
@@ -466,6 +603,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         if self._stale or last is None or time.monotonic() - last <= timeout:
             return
         self._stale = True
+        self._stale_events += 1
+        if self._hold.enabled:
+            return   # the board's hold mode takes over; PWM 0 would end it
         self._stale_stops += 1
         self._last_pwm = (0, 0)
         self._link.send(p.PwmFrame(0, 0, self._seq.last or 0))
@@ -474,9 +614,17 @@ class SerialBridgeNode(NumericParametersMixin, Node):
 
     def _on_heartbeat(self) -> None:
         self._link.send(p.HeartbeatFrame(round(time.monotonic() * 1e6) & 0xFFFFFFFF))
-        if (self._link.connected.is_set() and not self._configured
-                and time.monotonic() - self._config_sent_s > 0.5):
+        if not self._link.connected.is_set():
+            return
+        now = time.monotonic()
+        if not self._configured and now - self._config_sent_s > 0.5:
             self._send_config()
+        elif self._configured and not self._hold_acked and now - self._hold_sent_s > 0.5:
+            self._send_hold()
+        elif self._arm_wanted and not self._board_armed.is_set():
+            self._link.send(p.ArmFrame(1))   # a lost ARM frame: repeat until ARMED is seen
+        elif not self._arm_wanted and self._board_armed.is_set():
+            self._link.send(p.ArmFrame(0))   # a lost disarm: repeat
 
     # ----------------------------------------------------------------------- diagnostics
     def link_statistics(self) -> dict[str, float | int | str]:
@@ -507,6 +655,17 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             'last_pwm_right': int(self._last_pwm[1]),
             'unmatched_commands': self._unmatched_commands,
             'stale_command_stops': self._stale_stops,
+            'stale_command_events': self._stale_events,
+            'arm_requested': int(self._arm_wanted),
+            'board_armed': int(self._board_armed.is_set()),
+            'estops': self._estops,
+            'commands_while_disarmed': self._commands_disarmed,
+            'hold_configured': int(self._hold_acked),
+            'board_mode': p.Mode(self._board_mode).name if self._board_mode in iter(p.Mode)
+            else str(self._board_mode),
+            'board_mode_changes': self._mode_changes,
+            'hold_entries': self._hold_entries,
+            'hold_handbacks': self._hold_handbacks,
             'frames_tx': ls.frames_tx,
             'tx_dropped': ls.tx_dropped,
             'connects': ls.connects,
@@ -545,8 +704,12 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             level, message = diagnostics.WARN, (
                 'not configured' if not self._configured
                 else f'frame rate {self._frame_rate_hz:.1f} Hz < {expected} Hz')
+        elif self._board_mode in (p.Mode.HOLD, p.Mode.HANDBACK):
+            level, message = diagnostics.WARN, f'board in {stats["board_mode"]} mode'
+        elif not self._board_armed.is_set():
+            level, message = diagnostics.OK, 'streaming, disarmed'
         else:
-            level, message = diagnostics.OK, 'streaming'
+            level, message = diagnostics.OK, 'streaming, armed'
         self._diag.publish(level, message, stats)
 
     # -------------------------------------------------------------------------- shutdown
@@ -556,6 +719,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         if link is not None:
             for _ in range(2):
                 link.send(p.PwmFrame(0, 0, self._seq.last or 0))
+                link.send(p.ArmFrame(0))
             link.flush()
             link.stop()
         super().destroy_node()

@@ -23,7 +23,7 @@ from typing import ClassVar
 
 from cobs import cobs
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: ARM, HOLD_CONFIG/HOLD_ACK, SENSOR mode and hold counters
 HEADER = struct.Struct('<BBH')
 CRC = struct.Struct('<H')
 MAX_FRAME_BYTES = 64  # longest unencoded frame we accept (header + payload + CRC)
@@ -45,9 +45,12 @@ class FrameType(IntEnum):
     CONFIG_ACK = 0x03
     FAULT = 0x04
     HELLO = 0x05
+    HOLD_ACK = 0x06
     PWM = 0x11
     HEARTBEAT = 0x12
     CONFIG = 0x13
+    ARM = 0x14
+    HOLD_CONFIG = 0x15
 
 
 class Status(IntEnum):
@@ -57,6 +60,19 @@ class Status(IntEnum):
     IMU_OK = 0x02
     CONFIGURED = 0x04
     HOST_ALIVE = 0x08
+    ARMED = 0x10         # armed: PWM frames are applied (the board starts disarmed)
+    HOLD = 0x20          # on-board hold mode (or its hand-back blend) drives the motors
+
+
+class Mode(IntEnum):
+    """Motor mode of the board (SENSOR ``mode``; ``hold.py`` / ``bbhold.c``)."""
+
+    DISARMED = 0   # motors off, PWM frames ignored (boot, CONFIG, ARM 0 / e-stop)
+    IDLE = 1       # armed, motors off: no PWM since arming, or the hold timeout passed
+    HOST = 2       # the host's PWM drives the motors
+    HOLD = 3       # no fresh PWM for hold_after_ms: the on-board law balances
+    HANDBACK = 4   # fresh PWM again: blending from the hold output to the host's PWM
+    TILT = 5       # |tilt| beyond the fall limit (or no IMU): motors off
 
 
 class Fault(IntEnum):
@@ -80,6 +96,9 @@ class AckResult(IntEnum):
     BAD_WATCHDOG = 4
     BAD_FALL_LIMIT = 5
     BAD_DLPF = 6
+    BAD_HOLD_TIMING = 7
+    BAD_HOLD_GAIN = 8
+    NOT_CONFIGURED = 9
 
 
 ACCEL_RANGES_G = (2, 4, 8, 16)
@@ -98,20 +117,24 @@ class SensorFrame:
     faults: int = 0
     last_cmd_seq: int = 0
     rx_errors: int = 0
+    mode: int = 0             # Mode
+    hold_entries: int = 0     # wrapping count of hold-mode engagements since boot
+    hold_handbacks: int = 0   # wrapping count of hand-backs to the host since boot
 
     TYPE: ClassVar[FrameType] = FrameType.SENSOR
-    FMT: ClassVar[struct.Struct] = struct.Struct('<I3h3h2iBBHH')
+    FMT: ClassVar[struct.Struct] = struct.Struct('<I3h3h2iBBHHBHH')
 
     def fields(self) -> tuple[int, ...]:
         """Flat field tuple in wire order."""
         return (self.t_us, *self.accel, *self.gyro, *self.encoders, self.status, self.faults,
-                self.last_cmd_seq, self.rx_errors)
+                self.last_cmd_seq, self.rx_errors, self.mode, self.hold_entries,
+                self.hold_handbacks)
 
     @classmethod
     def from_fields(cls, v: tuple[int, ...]) -> SensorFrame:
         """Build from the flat tuple of :meth:`fields`."""
         return cls(v[0], (v[1], v[2], v[3]), (v[4], v[5], v[6]), (v[7], v[8]), v[9], v[10],
-                   v[11], v[12])
+                   v[11], v[12], v[13], v[14], v[15])
 
 
 @dataclass(frozen=True)
@@ -282,11 +305,114 @@ class HelloFrame:
         return cls(*v)
 
 
+@dataclass(frozen=True)
+class ArmFrame:
+    """Host->robot: ``arm`` 1 arms, 0 disarms at once (the e-stop).
+
+    Armed, PWM frames are applied from the next one on; disarmed, the motors are off and PWM
+    frames are ignored. Confirmed by the ARMED status bit of the SENSOR frames.
+    """
+
+    arm: int
+
+    TYPE: ClassVar[FrameType] = FrameType.ARM
+    FMT: ClassVar[struct.Struct] = struct.Struct('<B')
+
+    def fields(self) -> tuple[int, ...]:
+        """Flat field tuple in wire order."""
+        return (self.arm,)
+
+    @classmethod
+    def from_fields(cls, v: tuple[int, ...]) -> ArmFrame:
+        """Build from the flat tuple of :meth:`fields`."""
+        return cls(*v)
+
+
+HOLD_GAIN_SCALE = 1e-6   # HOLD_CONFIG gains are integers in micro-duty per unit
+HOLD_GAIN_MAX = 100_000_000   # |gain| <= 100 duty per unit
+HOLD_TIMEOUT_MAX_MS = 5000
+HOLD_HANDBACK_MAX = 50
+
+
+@dataclass(frozen=True)
+class HoldConfigFrame:
+    """Host->robot: the on-board hold law and its timing (answered by a :class:`HoldAckFrame`).
+
+    duty = 1e-6 (k_tilt theta + k_rate theta_dot + k_wheel wheel_rate), theta in rad from the
+    board's complementary filter, theta_dot in rad/s (gyro), wheel_rate in encoder counts/s
+    (mean of both wheels); PWM = sign(duty) (dead_zone + |duty| (255 - dead_zone)), saturated.
+    after_ms: hold engages once the newest valid PWM is older (0: hold off, the watchdog_ms of
+    CONFIG stops the motors); timeout_ms: motors off once it is older (after_ms < timeout_ms
+    <= 5000); handback_ticks: sample periods over which the output blends from the hold output
+    to the host's PWM when fresh commands resume (0..50).
+    """
+
+    k_tilt: int = 0
+    k_rate: int = 0
+    k_wheel: int = 0
+    after_ms: int = 0
+    timeout_ms: int = 1500
+    handback_ticks: int = 5
+    dead_zone: int = 0
+
+    TYPE: ClassVar[FrameType] = FrameType.HOLD_CONFIG
+    FMT: ClassVar[struct.Struct] = struct.Struct('<iiiHHBB')
+
+    def fields(self) -> tuple[int, ...]:
+        """Flat field tuple in wire order."""
+        return (self.k_tilt, self.k_rate, self.k_wheel, self.after_ms, self.timeout_ms,
+                self.handback_ticks, self.dead_zone)
+
+    @classmethod
+    def from_fields(cls, v: tuple[int, ...]) -> HoldConfigFrame:
+        """Build from the flat tuple of :meth:`fields`."""
+        return cls(*v)
+
+    def check(self) -> AckResult:
+        """Validate the way the firmware does (``bb_hold_check`` in bbproto.c)."""
+        if self.after_ms != 0 and not (10 <= self.after_ms < self.timeout_ms
+                                       <= HOLD_TIMEOUT_MAX_MS):
+            return AckResult.BAD_HOLD_TIMING
+        if self.handback_ticks > HOLD_HANDBACK_MAX or self.dead_zone > 200:
+            return AckResult.BAD_HOLD_TIMING
+        if any(abs(k) > HOLD_GAIN_MAX for k in (self.k_tilt, self.k_rate, self.k_wheel)):
+            return AckResult.BAD_HOLD_GAIN
+        return AckResult.OK
+
+    @property
+    def enabled(self) -> bool:
+        """Hold mode is on (after_ms > 0)."""
+        return self.after_ms > 0
+
+
+@dataclass(frozen=True)
+class HoldAckFrame:
+    """Robot->host: ``config_seq`` = seq of the HOLD_CONFIG answered, result, the one in force."""
+
+    config_seq: int
+    result: int
+    config: HoldConfigFrame = field(default_factory=HoldConfigFrame)
+
+    TYPE: ClassVar[FrameType] = FrameType.HOLD_ACK
+    FMT: ClassVar[struct.Struct] = struct.Struct('<HB' + HoldConfigFrame.FMT.format[1:])
+
+    def fields(self) -> tuple[int, ...]:
+        """Flat field tuple in wire order."""
+        return (self.config_seq, self.result, *self.config.fields())
+
+    @classmethod
+    def from_fields(cls, v: tuple[int, ...]) -> HoldAckFrame:
+        """Build from the flat tuple of :meth:`fields`."""
+        return cls(v[0], v[1], HoldConfigFrame.from_fields(tuple(v[2:])))
+
+
 Payload = (SensorFrame | PwmFrame | HeartbeatFrame | HeartbeatEchoFrame | ConfigFrame
-           | ConfigAckFrame | FaultFrame | HelloFrame)
+           | ConfigAckFrame | FaultFrame | HelloFrame | ArmFrame | HoldConfigFrame
+           | HoldAckFrame)
 PAYLOAD_CLASSES: dict[int, type] = {
     cls.TYPE: cls for cls in (SensorFrame, PwmFrame, HeartbeatFrame, HeartbeatEchoFrame,
-                              ConfigFrame, ConfigAckFrame, FaultFrame, HelloFrame)
+                              ConfigFrame, ConfigAckFrame, FaultFrame, HelloFrame, ArmFrame,
+                              HoldConfigFrame, HoldAckFrame)
 }
 
 

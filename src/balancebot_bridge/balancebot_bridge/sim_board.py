@@ -13,10 +13,14 @@ arrives (a few ms after the sample); treating it as applied at t_k is optimistic
 latency, which the bridge reports (control_latency_ms).
 
 Firmware behaviour mirrored here (balancebot_fw.ino): HELLO at boot and every 0.5 s until
-configured; CONFIG checked and ACKed; heartbeats echoed at once; motors off when no valid PWM frame
-arrived within the watchdog time (WATCHDOG fault) or when |tilt| of the on-board complementary
-estimate exceeds the fall limit (TILT fault, cleared below half the limit); FAULT frame on every
-change of the fault byte; corrupted frames counted (``rx_errors``) and dropped.
+configured; CONFIG checked and ACKed (and it disarms); boots disarmed, ARM 1 arms, ARM 0 disarms
+at once, PWM frames are ignored while disarmed; HOLD_CONFIG checked and answered by HOLD_ACK;
+heartbeats echoed at once; per period the mode machine of :mod:`balancebot_bridge.hold` (the
+Python twin of bbhold.c): the host's PWM, the on-board hold law when no fresh PWM arrived for
+``after_ms``, the hand-back blend, motors off after the hold timeout (or the watchdog time with
+hold off: WATCHDOG fault) or when |tilt| of the on-board complementary estimate exceeds the fall
+limit (TILT fault, cleared below half the limit); FAULT frame on every change of the fault byte;
+corrupted frames counted (``rx_errors``) and dropped.
 
 Modes: ``realtime`` (timer-driven at 1/Ts on the wall clock, like the real board) and ``lockstep``
 (the next step waits for the command answering the last sample, deterministic on a loaded machine;
@@ -46,10 +50,10 @@ from typing import Any
 
 import numpy as np
 
-from balancebot_bridge import motor_map
+from balancebot_bridge import hold, motor_map
 from balancebot_bridge import protocol as p
 
-FIRMWARE_VERSION = 0x0100
+FIRMWARE_VERSION = 0x0200  # protocol v2 (config.h)
 HELLO_PERIOD_S = 0.5
 TILT_FILTER_ALPHA = 0.98  # complementary filter weight of the gyro path (same as the firmware)
 STANDARD_GRAVITY = 9.80665
@@ -100,6 +104,10 @@ class BoardStats:
     lockstep_timeouts: int = 0
     late_commands: int = 0  # realtime: no answer within the answer window (previous PWM held)
     unplugs: int = 0
+    pwm_ignored_disarmed: int = 0  # valid PWM frames that arrived while disarmed
+    arms: int = 0
+    disarms: int = 0               # ARM 0 frames (e-stop) and CONFIG frames while armed
+    hold_ticks: int = 0            # periods driven by the hold law (HOLD or HANDBACK)
     # (wall time of the last valid command, wall time the motors were switched off), monotonic s
     watchdog_events: list[tuple[float, float]] = field(default_factory=list)
 
@@ -178,6 +186,15 @@ class SimBoard:
                                     accel_range_g=scenario.sensors.accel_range_g,
                                     gyro_range_dps=scenario.sensors.gyro_range_dps)
         self.configured = False
+        self.armed = False
+        self.have_cmd = False
+        self.hold_config = p.HoldConfigFrame()   # hold off until the host sends HOLD_CONFIG
+        self.hold_state = hold.HoldState()
+        self.mode_log: list[int] = []            # board mode per period after the release
+        self.disarm_wall: list[float] = []       # monotonic time of every disarm
+        self._prev_enc: tuple[int, int] | None = None
+        self.wheel_cps = 0.0
+        self.rate_radps = 0.0
         self.tilt = TiltEstimator()
         self.tilt_rad = 0.0
         self.faults = 0
@@ -385,6 +402,10 @@ class SimBoard:
             if isinstance(msg, p.PwmFrame):
                 if abs(msg.left) > p.PWM_MAX or abs(msg.right) > p.PWM_MAX:
                     return  # out of range: not a valid command
+                if not self.armed:
+                    self.stats.pwm_ignored_disarmed += 1
+                    return
+                self.have_cmd = True
                 self.stats.pwm_frames += 1
                 self.pwm = (msg.left, msg.right)
                 self.last_cmd_seq = frame.seq
@@ -397,8 +418,22 @@ class SimBoard:
             elif isinstance(msg, p.HeartbeatFrame):
                 self.stats.heartbeats += 1
                 self._send(p.HeartbeatEchoFrame(msg.token, self._t_us()))
+            elif isinstance(msg, p.ArmFrame):
+                if msg.arm and self.configured:
+                    if not self.armed:
+                        self.stats.arms += 1
+                    self.armed = True
+                    self.have_cmd = False   # motors off until the first PWM after arming
+                else:
+                    self._disarm()
+            elif isinstance(msg, p.HoldConfigFrame):
+                result = msg.check()
+                if result == p.AckResult.OK:
+                    self.hold_config = msg
+                self._send(p.HoldAckFrame(frame.seq, int(result), self.hold_config))
             elif isinstance(msg, p.ConfigFrame):
                 self.stats.configs += 1
+                self._disarm()   # a (re)configuration always comes back disarmed
                 result = msg.check()
                 if result == p.AckResult.OK:
                     self.config = msg
@@ -407,6 +442,14 @@ class SimBoard:
                 else:
                     self._set_faults(self.faults | p.Fault.CONFIG_REJECTED)
                 self._send(p.ConfigAckFrame(frame.seq, int(result), self.config))
+
+    def _disarm(self) -> None:
+        if self.armed:
+            self.stats.disarms += 1
+            self.disarm_wall.append(time.monotonic())
+        self.armed = False
+        self.have_cmd = False
+        self.applied_pwm = (0, 0)   # the real board switches the motors off on arrival
 
     def _t_us(self) -> int:
         return round(self._board_time_s() * 1e6) & 0xFFFFFFFF
@@ -425,14 +468,26 @@ class SimBoard:
         accel = tuple(_quantize(float(v), a_lsb) for v in sample.accel_mps2)
         gyro = tuple(_quantize(float(v), g_lsb) for v in sample.gyro_radps)
         enc = tuple(int(c) for c in sample.encoder_counts)
-        self.tilt_rad = self.tilt.update(accel, gyro[1] / g_lsb, self.ts)
+        self.rate_radps = gyro[1] / g_lsb
+        self.tilt_rad = self.tilt.update(accel, self.rate_radps, self.ts)
+        if self._prev_enc is not None:   # the firmware's mean encoder rate, counts/s
+            self.wheel_cps = (0.5 * ((enc[0] - self._prev_enc[0]) + (enc[1] - self._prev_enc[1]))
+                              / self.ts)
+        self._prev_enc = (enc[0], enc[1])
+        mode = self.hold_state.mode
         status = p.Status.IMU_OK
         if self.configured:
             status |= p.Status.CONFIGURED
-        if self.applied_pwm != (0, 0) or not (self.faults & (p.Fault.WATCHDOG | p.Fault.TILT)):
+        if self.armed:
+            status |= p.Status.ARMED
+        if mode in (p.Mode.HOST, p.Mode.HOLD, p.Mode.HANDBACK):
             status |= p.Status.MOTORS_ENABLED
+        if mode in (p.Mode.HOLD, p.Mode.HANDBACK):
+            status |= p.Status.HOLD
+        st = self.hold_state
         return p.SensorFrame(self._t_us(), accel, gyro, (enc[0], enc[1]), int(status),
-                             self.faults, self.last_cmd_seq, self.decoder.stats.rejected & 0xFFFF)
+                             self.faults, self.last_cmd_seq, self.decoder.stats.rejected & 0xFFFF,
+                             int(mode), st.entries & 0xFFFF, st.handbacks & 0xFFFF)
 
     def _emit_sample(self, sample) -> None:
         with self._lock:
@@ -442,17 +497,19 @@ class SimBoard:
             self._send(frame)
 
     def _failsafes(self, now_wall: float) -> tuple[int, int]:
-        """PWM the motors get for the next period after the watchdog and tilt checks."""
+        """PWM the motors get for the next period: tilt check, then the mode machine (hold.py)."""
         faults = self.faults & ~p.Fault.RX_ERROR  # RX_ERROR is reported for one sample only
-        wd_s = self.config.watchdog_ms / 1000.0
+        hc = self.hold_config
+        wd_s = (hc.timeout_ms if hc.enabled else self.config.watchdog_ms) / 1000.0
         last_wall = self._last_cmd_wall
-        expired = last_wall is None or now_wall - last_wall > wd_s
-        if self.mode == 'lockstep':  # the watchdog runs on the board time
+        age_s = math.inf if last_wall is None else now_wall - last_wall
+        if self.mode == 'lockstep':  # the watchdog and the hold run on the board time
             last_b = self.last_cmd_board_s
-            expired = last_b is None or self._board_time_s() - last_b > wd_s + 1e-9
-            last_wall = now_wall if expired and last_b is not None else last_wall
+            age_s = math.inf if last_b is None else self._board_time_s() - last_b
+            last_wall = now_wall if age_s > wd_s + 1e-9 and last_b is not None else last_wall
+        expired = not self.have_cmd or age_s > wd_s + 1e-9
         if expired:
-            if not faults & p.Fault.WATCHDOG and last_wall is not None:
+            if not faults & p.Fault.WATCHDOG and self.have_cmd and last_wall is not None:
                 self.stats.watchdog_trips += 1
                 self.stats.watchdog_events.append((last_wall, now_wall))
             faults |= p.Fault.WATCHDOG
@@ -466,9 +523,14 @@ class SimBoard:
         elif abs(self.tilt_rad) < limit / 2.0:
             faults &= ~p.Fault.TILT
         self._set_faults(faults)
-        if faults & (p.Fault.WATCHDOG | p.Fault.TILT):
-            return (0, 0)
-        return self.pwm
+        age_ms = 2**31 if not math.isfinite(age_s) else max(0, round(age_s * 1000.0))
+        inp = hold.HoldInput(self.armed, bool(faults & p.Fault.TILT), self.have_cmd, age_ms,
+                             self.pwm, self.tilt_rad, self.rate_radps, self.wheel_cps,
+                             self.config.watchdog_ms)
+        out = hold.step(hc, self.hold_state, inp)
+        if self.hold_state.mode in (p.Mode.HOLD, p.Mode.HANDBACK) and self.released.is_set():
+            self.stats.hold_ticks += 1
+        return out
 
     def _run(self) -> None:
         self._send(p.HelloFrame(RESET_CAUSE_POWER_ON, FIRMWARE_VERSION))
@@ -538,7 +600,7 @@ class SimBoard:
             # Held at the initial state until the host answered ``release_after`` samples (the
             # graph is up and subscribed); then released: the episode's t = 0 is sample 0.
             with self._lock:
-                self._failsafes(time.monotonic())
+                self.applied_pwm = self._failsafes(time.monotonic())  # the motors run, held
                 if self._answers < self.release_after:
                     self.hold_ticks += 1
                     return self.sim.sample
@@ -548,6 +610,7 @@ class SimBoard:
         with self._lock:
             pwm = self._failsafes(time.monotonic())
             self.applied_pwm = pwm
+            self.mode_log.append(int(self.hold_state.mode))
             self.tick_wall.append(time.monotonic())
             w = self.sim.wheel_rel_speed_radps
             torque = motor_map.pwm_to_torque(pwm, (w, w), self.motor, self.motor_back_emf)

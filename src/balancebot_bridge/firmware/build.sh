@@ -26,16 +26,18 @@ fi
 mkdir -p "$objdir"
 log="$objdir/build.log"
 echo "== strict avr-gcc compile of the protocol code (-Wall -Wextra -Werror)"
-avr-gcc -mmcu=atmega2560 -std=c99 -Os -Wall -Wextra -Werror -pedantic -c "$sketch/bbproto.c" \
-  -o "$objdir/bbproto_strict.o"
+for src in bbproto bbhold; do
+  avr-gcc -mmcu=atmega2560 -std=c99 -Os -Wall -Wextra -Werror -pedantic -c "$sketch/$src.c" \
+    -o "$objdir/${src}_strict.o"
+done
 
-rm -f "$objdir"/balancebot_fw.ino.o "$objdir"/bbproto.c.o  # always recompile ours: no warning is missed
+rm -f "$objdir"/balancebot_fw.ino.o "$objdir"/bbproto.c.o "$objdir"/bbhold.c.o  # always recompile ours: no warning is missed
 echo "== arduino-mk build (board mega, atmega2560) -> $objdir"
 set +e
 make -C "$sketch" --no-print-directory OBJDIR="$objdir" ARDMK_DIR="$ardmk" >"$log" 2>&1
 rc=$?
 set -e
-ours='(balancebot_fw\.ino|bbproto\.[ch]|config\.h)(:[0-9]+)+: (warning|error)'
+ours='(balancebot_fw\.ino|bbproto\.[ch]|bbhold\.[ch]|config\.h)(:[0-9]+)+: (warning|error)'
 if grep -E "$ours" "$log" >/dev/null; then
   echo "firmware: warnings/errors in our code:" >&2
   grep -E -A3 "$ours" "$log" >&2

@@ -28,7 +28,8 @@ def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
     exe = tmp_path_factory.mktemp('bbproto') / 'test_bbproto'
     cmd = ['gcc', '-std=c99', '-O2', '-Wall', '-Wextra', '-Werror', '-pedantic', '-o', str(exe),
            str(FIRMWARE / 'test' / 'test_bbproto.c'),
-           str(FIRMWARE / 'balancebot_fw' / 'bbproto.c')]
+           str(FIRMWARE / 'balancebot_fw' / 'bbproto.c'),
+           str(FIRMWARE / 'balancebot_fw' / 'bbhold.c')]
     subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=120)
     return exe
 
@@ -49,6 +50,18 @@ def test_c_harness_detects_a_wrong_vector(harness: Path, tmp_path: Path) -> None
     res = subprocess.run([str(harness), str(bad)], capture_output=True, text=True, timeout=60,
                          check=False)
     assert res.returncode == 1 and 'crc' in res.stderr
+
+
+def test_c_harness_detects_a_wrong_hold_step(harness: Path, tmp_path: Path) -> None:
+    lines = VECTORS_PATH.read_text().splitlines()
+    # The first tick of the hold law in the 'handback' sequence: its mode 3 (HOLD) -> 2.
+    i = next(i for i, ln in enumerate(lines) if ln.startswith('hold ') and ',3,1,0,0' in ln)
+    lines[i] = lines[i].replace(',3,1,0,0', ',2,1,0,0')
+    bad = tmp_path / 'bad.txt'
+    bad.write_text('\n'.join(lines) + '\n')
+    res = subprocess.run([str(harness), str(bad)], capture_output=True, text=True, timeout=60,
+                         check=False)
+    assert res.returncode == 1 and 'hold mode/counters' in res.stderr
 
 
 RESULT = {'COBS': 1, 'LENGTH': 2, 'CRC': 3, 'VERSION': 4, 'TYPE': 5}

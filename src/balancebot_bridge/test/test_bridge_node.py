@@ -1,7 +1,8 @@
 """serial_bridge node against the simulated board on a pty (real rclpy, own Context per test).
 
-Interface and scaling, torque -> PWM, host and board watchdogs, stop on shutdown, corrupted bytes
-on the link while the LQR graph balances, link cut (unplug and silence) with reconnect.
+Interface and scaling, torque -> PWM, arming (~/arm) and e-stop (~/estop, estop topic), host and
+board watchdogs, stop on shutdown, corrupted bytes on the link while the LQR graph balances, link
+cut (unplug and silence) with reconnect, which comes back disarmed and is re-armed.
 """
 
 from __future__ import annotations
@@ -26,8 +27,11 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
+from std_msgs.msg import Empty  # noqa: E402
+from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from balancebot_bridge import motor_map  # noqa: E402
+from balancebot_bridge import protocol as p  # noqa: E402
 
 pytestmark = pytest.mark.ros
 TS = 0.01
@@ -87,6 +91,27 @@ def bridge_params(board: SimBoard, **extra: Any) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
+def call(env: Env, node: Node, srv_type: Any, name: str, request: Any) -> Any:
+    """Call a service through the test's executor; the response (fails the test on timeout)."""
+    client = node.create_client(srv_type, name)
+    assert env.spin_until(client.service_is_ready, 10.0), f'{name} not available'
+    future = client.call_async(request)
+    assert env.spin_until(future.done, 10.0), f'{name} did not answer'
+    node.destroy_client(client)
+    return future.result()
+
+
+def arm(env: Env, node: Node, bridge: SerialBridgeNode, timeout_s: float = 10.0) -> None:
+    """~/arm true until the bridge accepts it (the board must be configured first)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        req = SetBool.Request(data=True)
+        if call(env, node, SetBool, f'{bridge.get_name()}/arm', req).success:
+            return
+        env.spin_for(0.1)
+    pytest.fail('serial_bridge/arm never succeeded')
+
+
 def start_board(env: Env, scenario: Any = None, **kwargs: Any) -> SimBoard:
     board = SimBoard(scenario or load_scenario('case1'), **kwargs)
     env.boards.append(board)
@@ -96,8 +121,9 @@ def start_board(env: Env, scenario: Any = None, **kwargs: Any) -> SimBoard:
 def test_interface_scaling_and_torque_map(env: Env) -> None:
     board = start_board(env, release_after=10**9)  # held at the initial state: a still sample
     # Host watchdog 1 s: a board thread starved for 0.1 s must not see its stop frame first.
+    # hold_after_s 0: hold mode off, so the host watchdog sends PWM 0 (checked at the end).
     bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
-        board, command_timeout_s=1.0)))
+        board, command_timeout_s=1.0, hold_after_s=0.0)))
     probe = env.add(Node('probe', context=env.context))
     imus: list[Imu] = []
     joints: list[JointState] = []
@@ -122,11 +148,18 @@ def test_interface_scaling_and_torque_map(env: Env) -> None:
     steps = np.diff(stamps)
     assert np.sum(np.abs(steps - TS) < 1e-4) >= len(steps) - 2, steps
 
-    # A torque command stamped with the last sample reaches the board as the mapped PWM pair.
-    before = board.stats.pwm_frames
+    # Disarmed: a command is not sent (and the board would ignore it).
     msg = WrenchStamped()
     msg.header = imus[-1].header
     msg.wrench.torque.y = 0.5
+    cmd.publish(msg)
+    assert env.spin_until(lambda: bridge.link_statistics()['commands_while_disarmed'] == 1, 5.0)
+    assert board.stats.pwm_frames == 0 and board.stats.pwm_ignored_disarmed == 0
+    arm(env, probe, bridge)
+    assert board.armed and bridge.link_statistics()['board_armed'] == 1
+    # A torque command stamped with the last sample reaches the board as the mapped PWM pair.
+    before = board.stats.pwm_frames
+    msg.header = imus[-1].header
     cmd.publish(msg)
     assert env.spin_until(lambda: board.stats.pwm_frames > before, 5.0)
     expected = motor_map.torque_to_pwm(0.5, (0.0, 0.0), motor_map.MotorParams())
@@ -144,13 +177,48 @@ def test_interface_scaling_and_torque_map(env: Env) -> None:
     assert stats['crc_errors'] == 0 and stats['dropped_seq'] == 0
 
 
+def test_estop_topic_and_service_disarm(env: Env) -> None:
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, command_timeout_s=1.0)))
+    probe = env.add(Node('probe', context=env.context))
+    imus: list[Imu] = []
+    probe.create_subscription(Imu, 'imu/data_raw', imus.append, qos_profile_sensor_data)
+    cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
+    estop = probe.create_publisher(Empty, 'estop', 10)
+    assert env.spin_until(lambda: len(imus) >= 5, 10.0)
+    for how in ('topic', 'service'):
+        arm(env, probe, bridge)
+        msg = WrenchStamped()
+        msg.header = imus[-1].header
+        msg.wrench.torque.y = 0.8
+        cmd.publish(msg)
+        assert env.spin_until(lambda: board.applied_pwm != (0, 0), 5.0)
+        if how == 'topic':
+            estop.publish(Empty())
+        else:
+            assert call(env, probe, Trigger, 'serial_bridge/estop', Trigger.Request()).success
+        # The board disarms on the frame's arrival: motors off, PWM ignored from then on.
+        assert env.spin_until(lambda: not board.armed, 5.0)
+        assert board.applied_pwm == (0, 0)
+        assert env.spin_until(lambda: board.hold_state.mode == p.Mode.DISARMED, 5.0)
+        sent = board.stats.pwm_frames
+        msg.header = imus[-1].header
+        cmd.publish(msg)
+        env.spin_for(0.3)
+        assert board.stats.pwm_frames == sent and board.applied_pwm == (0, 0)
+    stats = bridge.link_statistics()
+    assert stats['estops'] == 2 and stats['board_armed'] == 0 and stats['arm_requested'] == 0
+    assert board.stats.disarms == 2 and board.stats.arms == 2
+
+
 def _lqr_graph(env: Env, board: SimBoard, **bridge_extra: Any) -> SerialBridgeNode:
     """imu_filter + classical LQR of balancebot_bringup's graph, in this executor."""
     graph = pytest.importorskip('balancebot_bringup.graph')
     runners = pytest.importorskip('balancebot_bringup.runners')
     specs = graph.build_graph(graph.GraphConfig(
         source='serial', mode='realtime', controller='lqr', port=board.port,
-        overrides={'serial_bridge': {p.name: p.value for p in bridge_params(board,
+        overrides={'serial_bridge': {q.name: q.value for q in bridge_params(board,
                                                                             **bridge_extra)}}))
     env.runner = runners.OneProcessRunner(specs).start(env.context, env.executor)
     return env.runner.nodes['serial_bridge']
@@ -168,7 +236,10 @@ def _periods_driven_after_last_command(board: SimBoard, t_last: float,
 def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     scenario = load_scenario('case1', {'duration_s': 60.0})
     board = start_board(env, scenario)
-    bridge = _lqr_graph(env, board)
+    # Hold mode off: this is the watchdog path (100 ms); the hold path is the fault bench's.
+    bridge = _lqr_graph(env, board, hold_after_s=0.0)
+    probe = env.add(Node('probe', context=env.context))
+    arm(env, probe, bridge)
     assert env.spin_until(lambda: board.k >= 150, 30.0)
     pwm_before = board.stats.pwm_frames
     # Trips before the cut (a host pause of > 100 ms while the graph starts) are not this one.
@@ -191,9 +262,13 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     assert t_cut - 1.0 <= t_last <= t_cut + 0.05
     assert t_back - (t_last + 0.1 + TS) > 0.5  # the outage window checked below is not empty
     assert _periods_driven_after_last_command(board, t_last + 0.1 + TS, t_back) == 0
-    # The bridge notices (error or stale link), reconnects and configures the board again.
+    # The bridge notices (error or stale link), reconnects and configures the board again,
+    # which comes back disarmed; re-armed, the commands drive the motors again.
     assert env.spin_until(lambda: bridge.link_statistics()['connects'] >= 2
-                          and board.stats.pwm_frames > pwm_before + 20, 20.0)
+                          and bridge.link_statistics()['hold_configured'] == 1, 20.0)
+    assert not board.armed and bridge.link_statistics()['arm_requested'] == 0
+    arm(env, probe, bridge)
+    assert env.spin_until(lambda: board.stats.pwm_frames > pwm_before + 20, 20.0)
     stats = bridge.link_statistics()
     print(f'{how}: watchdog off after {1e3 * (t_off - t_last):.1f} ms (limit 100 ms + one '
           f'{1e3 * TS:.0f} ms period), reconnects {stats["connects"] - 1}, '
@@ -213,6 +288,7 @@ def test_shutdown_sends_stop(env: Env) -> None:
     probe.create_subscription(Imu, 'imu/data_raw', imus.append, qos_profile_sensor_data)
     cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
     assert env.spin_until(lambda: len(imus) >= 5, 10.0)
+    arm(env, probe, bridge)
     msg = WrenchStamped()
     msg.header = imus[-1].header
     msg.wrench.torque.y = -0.8
@@ -223,7 +299,8 @@ def test_shutdown_sends_stop(env: Env) -> None:
     deadline = time.monotonic() + 2.0
     while board.pwm != (0, 0) and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert board.pwm == (0, 0)
+    assert board.pwm == (0, 0) or not board.armed
+    assert not board.armed and board.applied_pwm == (0, 0)
 
 
 def test_bad_parameters_are_rejected(env: Env) -> None:

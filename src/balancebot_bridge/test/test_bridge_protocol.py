@@ -141,9 +141,9 @@ def _sealed(body: bytes) -> bytes:
 
 
 @pytest.mark.parametrize(('body', 'match'), [
-    (b'\x02\x11\x00\x00' + bytes(6), 'protocol version 2'),
-    (b'\x01\x7e\x00\x00' + bytes(6), 'unknown frame type 0x7e'),
-    (b'\x01\x11\x00\x00' + bytes(5), 'PwmFrame payload length 5 != 6'),
+    (b'\x01\x11\x00\x00' + bytes(6), 'protocol version 1 != 2'),
+    (b'\x02\x7e\x00\x00' + bytes(6), 'unknown frame type 0x7e'),
+    (b'\x02\x11\x00\x00' + bytes(5), 'PwmFrame payload length 5 != 6'),
 ])
 def test_parse_errors_name_the_field(body: bytes, match: str) -> None:
     with pytest.raises(p.ProtocolError, match=match):
@@ -163,7 +163,7 @@ def test_stream_decoder_counts_each_error_kind() -> None:
     flipped = bytearray(good)
     flipped[3] ^= 0x04
     dec.feed(bytes(flipped) + b'\x05\x01\x02\x00' + b'\x02\x01\x00' + _sealed(
-        b'\x02\x12\x00\x00' + bytes(4)) + b'\x00' + _sealed(b'\x01\x7e\x00\x00') + b'\x00')
+        b'\x01\x12\x00\x00' + bytes(4)) + b'\x00' + _sealed(b'\x02\x7e\x00\x00') + b'\x00')
     dec.feed(b'\x55' * (3 * p.MAX_WIRE_BYTES) + b'\x00\x00\x00')
     assert dec.feed(good) == [p.Frame(1, p.HeartbeatFrame(7))]
     s = dec.stats
@@ -189,9 +189,25 @@ def test_config_check_matches_firmware_rules() -> None:
 
 def test_link_load_under_half_of_115200_at_100_hz() -> None:
     load = p.link_load(115200, 100.0, heartbeat_hz=10.0)
-    assert load['sensor_frame_wire_bytes'] == 38 and load['pwm_frame_wire_bytes'] == 14
-    assert load['robot_to_host_bytes_per_s'] == 38 * 100 + 16 * 10
+    assert load['sensor_frame_wire_bytes'] == 43 and load['pwm_frame_wire_bytes'] == 14
+    assert load['robot_to_host_bytes_per_s'] == 43 * 100 + 16 * 10
     assert load['host_to_robot_bytes_per_s'] == 14 * 100 + 12 * 10
     assert load['robot_to_host_load'] < 0.5 and load['host_to_robot_load'] < 0.5
     with pytest.raises(p.ProtocolError, match='baud=0'):
         p.link_load(0)
+
+
+def test_hold_config_check_matches_firmware_rules() -> None:
+    ok = p.HoldConfigFrame(1, 2, 3, 25, 1500, 5, 20)
+    assert ok.check() == p.AckResult.OK and ok.enabled
+    assert p.HoldConfigFrame(after_ms=0, timeout_ms=0).check() == p.AckResult.OK  # hold off
+    assert p.HoldConfigFrame(after_ms=1500, timeout_ms=1500).check() == p.AckResult.BAD_HOLD_TIMING
+    assert p.HoldConfigFrame(k_rate=-p.HOLD_GAIN_MAX - 1).check() == p.AckResult.BAD_HOLD_GAIN
+
+
+def test_v2_frames_round_trip() -> None:
+    for payload in (p.ArmFrame(1), p.HoldConfigFrame(-5, 6, -7, 30, 900, 3, 20),
+                    p.HoldAckFrame(9, 0, p.HoldConfigFrame(1, 2, 3, 25, 1500, 5, 20)),
+                    p.SensorFrame(1, (1, 2, 3), (4, 5, 6), (7, 8), 0x30, 0, 1, 2,
+                                  p.Mode.HANDBACK, 65535, 7)):
+        assert p.decode(p.encode(payload, 3)) == p.Frame(3, payload)

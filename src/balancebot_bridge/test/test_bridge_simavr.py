@@ -1,9 +1,12 @@
 """The compiled firmware itself in simavr (ATmega2560, UART0 on a pty, a minimal MPU6050 model).
 
 Checks the real binary's protocol (HELLO, CONFIG/ACK, heartbeat echo, rx error counting), the
-motor outputs on the L298N direction pins, the board watchdog (motors off 100 ms after the last
-valid PWM frame) and the tilt failsafe. FAILS in CI when simavr or the AVR toolchain is missing,
-skips locally with the reason.
+motor outputs on the L298N direction pins, arming (PWM ignored until ARM 1, ARM 0 cuts the motors
+on arrival), the board watchdog (motors off 100 ms after the last valid PWM frame), the on-board
+hold mode (engage, hand-back, timeout) and the tilt failsafe, and one end-to-end run of the
+``serial_bridge`` node against the compiled firmware. FAILS in CI when simavr or the AVR
+toolchain is missing, skips locally with the reason. Times asserted here are simulated (the AVR's
+cycle counter), not wall-clock.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ def simavr(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     exe = tmp / 'bb_simavr'
     subprocess.run(['gcc', '-std=gnu99', '-O2', '-Wall', '-Wextra', '-Werror',
                     '-I/usr/include/simavr', str(FIRMWARE / 'simavr' / 'bb_simavr.c'), '-o',
-                    str(exe), '-lsimavr', '-lsimavrparts', '-lpthread', '-lutil'],
+                    str(exe), '-lsimavr', '-lsimavrparts', '-lpthread', '-lutil', '-lm'],
                    check=True, capture_output=True, timeout=120)
     return exe, next((tmp / 'fw').glob('*.elf'))
 
@@ -44,10 +47,13 @@ def simavr(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 class Session:
     """One simavr run: the pty client, decoded frames with host times, the pin log."""
 
-    def __init__(self, exe: Path, elf: Path, seconds: float, tilt_at: float | None = None):
+    def __init__(self, exe: Path, elf: Path, seconds: float, tilt_at: float | None = None,
+                 tilt_deg: float | None = None):
         env = dict(os.environ)
         if tilt_at is not None:
             env['BB_SIMAVR_TILT_AT'] = str(tilt_at)
+        if tilt_deg is not None:
+            env['BB_SIMAVR_TILT_DEG'] = str(tilt_deg)
         self.proc = subprocess.Popen([str(exe), str(elf), str(seconds)], stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True, env=env)
         line = ''
@@ -88,10 +94,19 @@ class Session:
         return [f.payload for f in self.frames if isinstance(f.payload, cls)]
 
 
-def _configure(s: Session) -> None:
+def _configure(s: Session, arm: bool = True) -> None:
     while not s.of(p.HelloFrame):
         s.pump()
     s.send(p.ConfigFrame(accel_range_g=4, gyro_range_dps=500))
+    while not s.of(p.ConfigAckFrame):
+        s.pump()
+    if arm:
+        s.send(p.ArmFrame(1))
+
+
+def _armed_since(s: Session) -> int:
+    """Board time (us) of the first SENSOR frame with the ARMED bit."""
+    return min(x.t_us for x in s.of(p.SensorFrame) if x.status & p.Status.ARMED)
 
 
 def test_firmware_watchdog_in_simavr(simavr: tuple[Path, Path]) -> None:
@@ -134,9 +149,11 @@ def test_firmware_watchdog_in_simavr(simavr: tuple[Path, Path]) -> None:
 
 
 def _tilt_session(simavr: tuple[Path, Path]) -> tuple[list, list]:
-    s = Session(*simavr, seconds=2.6, tilt_at=1.2)
+    s = Session(*simavr, seconds=3.0, tilt_at=1.2)
     _configure(s)
-    while s.proc.poll() is None and time.monotonic() - s.t0 < 2.5:
+    # Commands until the TILT fault came (simulated time lags the wall clock on a loaded host:
+    # a fixed wall-clock window ended before the tilt in a run at load 7).
+    while s.proc.poll() is None and not [f for f in s.of(p.FaultFrame) if f.raised & p.Fault.TILT]:
         s.pump()
         if time.monotonic() - s.t0 > 0.5:
             s.send(p.PwmFrame(80, 80, 0))
@@ -165,3 +182,172 @@ def test_firmware_tilt_failsafe_in_simavr(simavr: tuple[Path, Path]) -> None:
     assert not [t for pin, level, t in pins if level == 1 and t > tilt[0].t_us]
     print(f'simavr: tilt 60 deg from 1200 ms, TILT fault and motors off at '
           f'{tilt[0].t_us / 1e3:.1f} ms (complementary filter lag)')
+
+
+HOLD = p.HoldConfigFrame(6_215_000, 525_000, 67, 25, 400, 5, 20)   # the bridge's defaults, 0.4 s
+
+
+def test_firmware_arming_and_estop_in_simavr(simavr: tuple[Path, Path]) -> None:
+    s = Session(*simavr, seconds=2.0)
+    _configure(s, arm=False)
+    t_arm = t_estop = None
+    while s.proc.poll() is None and time.monotonic() - s.t0 < 1.9:
+        s.pump()
+        t = time.monotonic() - s.t0
+        if t > 0.8 and t_arm is None:
+            s.send(p.ArmFrame(1))
+            t_arm = t
+        if t > 1.3 and t_estop is None:
+            s.send(p.ArmFrame(0))
+            t_estop = t
+        s.send(p.PwmFrame(120, -120, 0))   # all along: ignored before ARM and after ARM 0
+        time.sleep(0.01)
+    pins = s.finish()
+    sensors = s.of(p.SensorFrame)
+    armed = [x for x in sensors if x.status & p.Status.ARMED]
+    assert armed and sensors[0].mode == p.Mode.DISARMED
+    t_armed = min(x.t_us for x in armed)
+    t_disarmed = min(x.t_us for x in sensors if x.t_us > t_armed
+                     and not x.status & p.Status.ARMED)
+    on = [t for pin, level, t in pins if level == 1]
+    assert on and min(on) >= t_armed - 10_000   # nothing drove the motors before arming
+    assert any(x.mode == p.Mode.HOST and x.status & p.Status.MOTORS_ENABLED for x in armed)
+    # ARM 0: the disarm raises WATCHDOG at once (a FAULT frame with the board time) and both
+    # direction pins go low at that moment; nothing drives them after, though PWM kept coming.
+    trip = [f.t_us for f in s.of(p.FaultFrame) if f.raised & p.Fault.WATCHDOG
+            and t_armed < f.t_us <= t_disarmed]
+    assert trip
+    off = [t for pin, level, t in pins if level == 0 and pin in (LEFT_IN1, RIGHT_IN4)
+           and t > t_armed]
+    assert off and abs(min(t for t in off if t >= trip[-1] - 1000) - trip[-1]) < 1000
+    assert not [t for pin, level, t in pins if level == 1 and t > trip[-1]]
+    assert all(x.mode == p.Mode.DISARMED for x in sensors if x.t_us > t_disarmed)
+    t_low = min(t for t in off if t >= trip[-1] - 1000)
+    print(f'simavr: armed at {t_armed / 1e3:.1f} ms, ARM 0 -> motors off at '
+          f'{trip[-1] / 1e3:.1f} ms (pins low {t_low / 1e3:.1f} ms)')
+
+
+def test_firmware_hold_mode_in_simavr(simavr: tuple[Path, Path]) -> None:
+    # Tilted 5 deg forward all along: the hold law drives both wheels forward (IN1, IN3 high).
+    s = Session(*simavr, seconds=2.6, tilt_at=0.0, tilt_deg=5.0)
+    _configure(s)
+    s.send(HOLD)
+    while s.proc.poll() is None and time.monotonic() - s.t0 < 2.5:
+        s.pump()
+        t = time.monotonic() - s.t0
+        if 0.4 < t < 0.8 or 1.1 < t < 1.4:   # commands (PWM 0), a 0.3 s gap, commands, stop
+            s.send(p.PwmFrame(0, 0, 0))
+        time.sleep(0.01)
+    pins = s.finish()
+    acks = s.of(p.HoldAckFrame)
+    assert acks and acks[0].result == p.AckResult.OK and acks[0].config == HOLD
+    sensors = s.of(p.SensorFrame)
+    hold = [x for x in sensors if x.mode == p.Mode.HOLD]
+    assert hold and all(x.status & p.Status.HOLD for x in hold)
+    assert any(x.mode == p.Mode.HANDBACK for x in sensors)
+    last = sensors[-1]
+    # At least the gap and the final stop engaged the hold (a host stall > 25 ms may add one),
+    # every engagement but the last handed back; the last one timed out: motors off.
+    assert last.hold_entries >= 2 and last.hold_handbacks == last.hold_entries - 1
+    assert last.mode == p.Mode.IDLE and last.faults & p.Fault.WATCHDOG
+    first_hold = min(x.t_us for x in hold)
+    left_fwd = [t for pin, level, t in pins if pin == LEFT_IN1 and level == 1]
+    assert any(abs(t - first_hold) < 10_000 for t in left_fwd)   # the law drove forward
+    right_fwd = [t for pin, level, t in pins if pin == 24 and level == 1]
+    assert right_fwd
+    t_off = min(f.t_us for f in s.of(p.FaultFrame) if f.raised & p.Fault.WATCHDOG
+                and f.t_us > first_hold)
+    assert not [t for pin, level, t in pins if level == 1 and t > t_off + 1000]
+    print(f'simavr hold: {last.hold_entries} engagements, {last.hold_handbacks} hand-backs, '
+          f'{len(hold)} SENSOR frames in HOLD, motors off by the 0.4 s hold timeout at '
+          f'{t_off / 1e3:.1f} ms')
+
+
+def test_serial_bridge_node_against_the_firmware_in_simavr(simavr: tuple[Path, Path]) -> None:
+    """End to end: serial_bridge (real rclpy) <-> pty <-> the compiled firmware in simavr."""
+    rclpy = pytest.importorskip('rclpy')
+    from balancebot_bridge.bridge_node import SerialBridgeNode
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import Empty
+    from std_srvs.srv import SetBool
+
+    exe, elf = simavr
+    proc = subprocess.Popen([str(exe), str(elf), '8'], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    line = ''
+    while not line.startswith('PTY'):
+        line = proc.stdout.readline()
+        assert line, 'simavr exited before opening its pty'
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
+    try:
+        bridge = SerialBridgeNode(context=context, parameter_overrides=[
+            Parameter('port', value=line.split()[1]), Parameter('reset_wait_s', value=1.0),
+            Parameter('link_timeout_s', value=1.0), Parameter('diagnostics_period_s', value=0.5),
+            Parameter('command_timeout_s', value=1.0)])
+        probe = Node('probe', context=context)
+        nodes += [bridge, probe]
+        for n in nodes:
+            executor.add_node(n)
+        imus: list[Imu] = []
+        probe.create_subscription(Imu, 'imu/data_raw', imus.append, qos_profile_sensor_data)
+        cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
+        estop = probe.create_publisher(Empty, 'estop', 10)
+
+        def spin_until(done, timeout_s: float) -> bool:
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and not done():
+                executor.spin_once(timeout_sec=0.02)
+            return done()
+
+        assert spin_until(lambda: bridge.link_statistics()['hold_configured'] == 1
+                          and len(imus) >= 10, 20.0), bridge.link_statistics()
+        stats = bridge.link_statistics()
+        assert stats['configured'] == 1 and stats['firmware_version'] == 0x0200
+        assert stats['board_armed'] == 0 and stats['board_mode'] == 'DISARMED'
+        # The MPU6050 model reads 1 g on +z (8192 counts at +-4 g), still.
+        m = imus[-1]
+        assert m.linear_acceleration.z == pytest.approx(9.80665, abs=1e-6)
+        assert m.linear_acceleration.x == 0.0 and m.angular_velocity.y == 0.0
+        client = probe.create_client(SetBool, 'serial_bridge/arm')
+        assert spin_until(client.service_is_ready, 10.0)
+        future = client.call_async(SetBool.Request(data=True))
+        assert spin_until(future.done, 10.0) and future.result().success, future.result()
+        n_cmd = 0
+        end = time.monotonic() + 0.6
+        while time.monotonic() < end:   # answer every sample with +1 N*m (forward)
+            count = len(imus)
+            spin_until(lambda n=count: len(imus) > n, 0.1)
+            msg = WrenchStamped()
+            msg.header = imus[-1].header
+            msg.wrench.torque.y = 1.0
+            cmd.publish(msg)
+            n_cmd += 1
+        assert spin_until(lambda: bridge.link_statistics()['board_mode'] == 'HOST', 5.0)
+        estop.publish(Empty())
+        assert spin_until(lambda: bridge.link_statistics()['board_mode'] == 'DISARMED', 5.0)
+        stats = bridge.link_statistics()
+        assert stats['estops'] == 1 and stats['board_armed'] == 0
+        assert stats['crc_errors'] == 0 and stats['commands'] >= n_cmd // 2
+        print(f'simavr e2e: {stats["sensor_frames"]} SENSOR frames, {stats["commands"]} '
+              f'commands, rtt p50 {stats["rtt_ms_p50"]} ms, e-stop -> DISARMED')
+    finally:
+        for n in reversed(nodes):
+            executor.remove_node(n)
+            n.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=context)
+        proc.kill()
+        out = proc.communicate(timeout=10)[0]
+    # The firmware drove both wheels forward (IN1 left, IN3 right) while armed and commanded.
+    pins = [(int(a), int(b)) for _, a, b, _ in
+            (ln.split() for ln in out.splitlines() if ln.startswith('PIN'))]
+    assert (LEFT_IN1, 1) in pins and (24, 1) in pins

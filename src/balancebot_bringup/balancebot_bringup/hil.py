@@ -9,7 +9,9 @@ balancebot_bringup.hil``, ``make hil SCENARIO=case1``):
    ``--mode realtime`` (100 Hz on the wall clock, as the robot; late answers hold the PWM),
 2. starts the node graph of :mod:`balancebot_bringup.graph` with ``source: serial`` and the pty as
    ``port`` through its multi-process runner (one process per node, as on the robot),
-3. runs one episode: the board holds the robot at its initial state until the graph answers
+3. arms the board explicitly (``serial_bridge/arm``, std_srvs/SetBool: the board boots disarmed
+   and ignores PWM until then; nothing arms it implicitly),
+4. runs one episode: the board holds the robot at its initial state until the graph answers
    (``RELEASE_AFTER_ANSWERS`` samples) and the bridge's /diagnostics shows its endpoints matched
    with all the graph's (+ ``MATCH_SETTLE_S``: Fast DDS stalled the bridge's publish calls for
    ~0.3 s while matching, and real-time runs fell when that came after the release), then the
@@ -18,11 +20,16 @@ balancebot_bringup.hil``, ``make hil SCENARIO=case1``):
    hundreds depending on start-up: a wound-up tilt branch answered the first moving sample with
    1.8 N*m where the fresh one gives -0.05 and made real-time runs fall); ``scenario.steps``
    periods; stops the graph (the bridge sends PWM 0 on shutdown),
-4. prints ONE JSON object: the same fields as ``python -m balancebot_tuner.evaluate --json``
+5. prints ONE JSON object: the same fields as ``python -m balancebot_tuner.evaluate --json``
    (metrics from the board's true states, one seed) plus ``link`` (the bridge's /diagnostics:
    frames, CRC errors, dropped/duplicated seq, round-trip and control latency p50/p99; the
    status and frame rate of the last snapshot while the board streamed as ``*_during_episode``) and
-   ``board`` (what the simulated board counted and injected).
+   ``board`` (what the simulated board counted and injected, including the on-board hold mode:
+   ``hold_entries``, ``hold_handbacks``, ``hold_timeouts``, ``hold_periods``, arms/disarms).
+
+``run_hil(on_tick=...)`` calls a function every spin of the runner's loop after the release with
+the seconds since the release and a :class:`HilContext` (board, graph runner, ``arm()``); the
+fault bench (``bench/hil_faults.py``) injects its faults through it.
 
 Options inject link faults (``--flip``, ``--drop``, ``--garbage``) to watch the loop cope. It
 lives in bringup (it drives the graph, the runners and the tuner's metrics); the driver package
@@ -57,6 +64,39 @@ RESET_NODES = ('tilt_dflc', 'wheel_dflc', 'classical', 'fusion')   # ~/reset bef
 
 class HilError(RuntimeError):
     """The HIL run could not start or did not complete (the message says why)."""
+
+
+class HilContext:
+    """What an ``on_tick`` hook may use: the board, the graph runner, ``arm()``, a free dict."""
+
+    def __init__(self, board: SimBoard, graph: Any, arm: Any) -> None:
+        self.board = board
+        self.graph = graph
+        self.arm = arm        # arm(timeout_s=5.0) -> bool: serial_bridge/arm true until accepted
+        self.notes: dict[str, Any] = {}
+
+
+def _arm_bridge(node: Any, executor: Any, *, end: float, dead: Any = lambda: {}) -> bool:
+    """Call ``serial_bridge/arm`` (SetBool true) until it succeeds or ``end``; True when armed."""
+    from std_srvs.srv import SetBool
+
+    client = node.create_client(SetBool, 'serial_bridge/arm')
+    try:
+        while time.monotonic() < end and not dead():
+            if not client.service_is_ready():
+                executor.spin_once(timeout_sec=0.02)
+                continue
+            future = client.call_async(SetBool.Request(data=True))
+            while not future.done() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+            if future.done() and future.result().success:
+                return True
+            pause = time.monotonic() + 0.1
+            while time.monotonic() < pause:
+                executor.spin_once(timeout_sec=0.02)
+    finally:
+        node.destroy_client(client)
+    return False
 
 
 def _diagnostics_listener(context: Any, port: str) -> tuple[Any, dict[str, str]]:
@@ -167,7 +207,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
             log_dir: str | None = None, fault_seed: int = 0,
             bridge_overrides: dict[str, Any] | None = None, mode: str = 'realtime',
             scenario_overrides: dict[str, Any] | None = None,
-            lockstep_timeout_s: float = 0.25) -> dict[str, Any]:
+            lockstep_timeout_s: float = 0.25, on_tick: Any = None) -> dict[str, Any]:
     """Run one HIL episode; returns the JSON-ready result (module docstring)."""
     import dataclasses
 
@@ -241,11 +281,18 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
             graph.start(wait_ready=lambda names: wait_for_nodes(monitor, executor, names, 60.0,
                                                                 graph.dead))
         end = time.monotonic() + timeout_s
+        if not _arm_bridge(monitor, executor, end=end, dead=graph.dead) and not graph.dead():
+            msg = 'serial_bridge/arm never succeeded (board not configured?)'
+            raise HilError(msg)
         resets = [spec.name for spec in specs if spec.name in RESET_NODES]
         _reset_then_release(board, monitor, executor, resets, end=end, dead=graph.dead,
                             latest=latest)
+        hook_ctx = HilContext(board, graph, lambda timeout_s=5.0: _arm_bridge(
+            monitor, executor, end=time.monotonic() + timeout_s, dead=graph.dead))
         while time.monotonic() < end and not board.done.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05 if on_tick is None else 0.01)
+            if on_tick is not None and board.released.is_set():
+                on_tick(time.monotonic() - board.release_wall, hook_ctx)
             if not board.done.is_set():
                 during_episode = dict(latest)
             died = graph.dead()
@@ -311,6 +358,10 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         'rx_crc_errors': board.decoder.stats.crc_errors,
         'watchdog_trips': s.watchdog_trips, 'tilt_trips': s.tilt_trips,
         'late_commands': s.late_commands, 'hold_samples': board.hold_ticks,
+        'hold_entries': board.hold_state.entries, 'hold_handbacks': board.hold_state.handbacks,
+        'hold_timeouts': board.hold_state.timeouts, 'hold_periods': s.hold_ticks,
+        'arms': s.arms, 'disarms': s.disarms, 'pwm_ignored_disarmed': s.pwm_ignored_disarmed,
+        'armed_at_end': int(board.armed),
         'episode_frame_rate_hz': board.k / (board.done_wall - board.release_wall),
         'injected': {'flipped_bytes': s.flipped_bytes, 'dropped_bytes': s.dropped_bytes,
                      'garbage_bytes': s.garbage_bytes,
@@ -319,6 +370,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
                      'corrupted_frames_tx': s.corrupted_frames_tx,
                      'corrupted_frames_rx': s.corrupted_frames_rx},
     }
+    if on_tick is not None:
+        out['hook'] = hook_ctx.notes
     out['note'] = graph_note(config)
     out['runner'] = runner
     out['mode'] = mode

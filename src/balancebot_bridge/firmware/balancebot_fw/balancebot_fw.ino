@@ -3,10 +3,13 @@
  * binary COBS/CRC protocol of docs/serial-protocol.md (codec in bbproto.c, shared with the host).
  *
  * The control law runs on the host (ROS 2 graph); this sketch samples the sensors on a Timer1
- * tick (100 Hz by default), streams SENSOR frames, applies PWM frames and keeps two failsafes that
- * need no host: motors off when no valid PWM frame arrived within the watchdog time (default
- * 100 ms) and when |tilt| from an on-board complementary filter exceeds the fall limit. The AVR
- * hardware watchdog (250 ms) resets the board if the loop ever hangs; HELLO reports the cause.
+ * tick (100 Hz by default), streams SENSOR frames and applies PWM frames once ARMed (it boots
+ * disarmed; CONFIG and ARM 0 disarm at once). Without the host: when no fresh PWM frame arrived
+ * for hold_after_ms the on-board hold law (bbhold.c, gains from HOLD_CONFIG) balances on the
+ * complementary-filter tilt, the gyro rate and the encoder rates, and hands back with a blend
+ * when commands resume; motors off when the newest PWM is older than the hold timeout (or the
+ * CONFIG watchdog when hold is off) and when |tilt| exceeds the fall limit. The AVR hardware
+ * watchdog (250 ms) resets the board if the loop ever hangs; HELLO reports the cause.
  */
 #include <Arduino.h>
 #include <Wire.h>
@@ -15,6 +18,7 @@
 #include <math.h>
 #include <util/atomic.h>
 
+#include "bbhold.h"
 #include "bbproto.h"
 #include "config.h"
 
@@ -32,6 +36,13 @@ static bb_config_t g_cfg;
 static bb_decoder_t g_dec;
 static uint16_t g_tx_seq = 0;
 static uint8_t g_configured = 0;
+static uint8_t g_armed = 0;
+static bb_hold_config_t g_hold_cfg = {0, 0, 0, 0, 1500u, 5u, 0u}; /* hold off until HOLD_CONFIG */
+static bb_hold_state_t g_hold;
+static int16_t g_out[2] = {0, 0};   /* PWM the motors get (after arming, hold and failsafes) */
+static int32_t g_prev_enc[2] = {0, 0};
+static float g_rate = 0.0f;         /* gyro pitch rate, rad/s */
+static float g_wheel_cps = 0.0f;    /* mean encoder rate, counts/s */
 static uint8_t g_faults = BB_F_WATCHDOG; /* no command yet: motors off */
 static uint8_t g_imu_ok = 0;
 static uint16_t g_last_cmd_seq = 0;
@@ -98,14 +109,33 @@ static void drive(int16_t pwm, uint8_t pin_en, uint8_t pin_a, uint8_t pin_b) {
   analogWrite(pin_en, pwm < 0 ? -pwm : pwm);
 }
 
+/* One step of the mode machine (bbhold.c) with the latest inputs, then drive the motors. */
 static void motors_apply(void) {
-  if (g_faults & (BB_F_WATCHDOG | BB_F_TILT)) {
-    drive(0, PIN_ENA, PIN_IN1, PIN_IN2);
-    drive(0, PIN_ENB, PIN_IN3, PIN_IN4);
-    return;
-  }
-  drive((int16_t)(MOTOR_L_SIGN * g_pwm_cmd[0]), PIN_ENA, PIN_IN1, PIN_IN2);
-  drive((int16_t)(MOTOR_R_SIGN * g_pwm_cmd[1]), PIN_ENB, PIN_IN3, PIN_IN4);
+  bb_hold_in_t in;
+  in.armed = g_armed;
+  in.tilt_fault = (uint8_t)((g_faults & BB_F_TILT) != 0);
+  in.have_cmd = g_have_cmd;
+  in.cmd_age_ms = millis() - g_last_cmd_ms;
+  in.cmd_pwm[0] = g_pwm_cmd[0];
+  in.cmd_pwm[1] = g_pwm_cmd[1];
+  in.tilt_rad = g_pitch;
+  in.rate_radps = g_rate;
+  in.wheel_cps = g_wheel_cps;
+  in.watchdog_ms = g_cfg.watchdog_ms;
+  bb_hold_step(&g_hold_cfg, &g_hold, &in, g_out);
+  drive((int16_t)(MOTOR_L_SIGN * g_out[0]), PIN_ENA, PIN_IN1, PIN_IN2);
+  drive((int16_t)(MOTOR_R_SIGN * g_out[1]), PIN_ENB, PIN_IN3, PIN_IN4);
+}
+
+static uint16_t motor_timeout_ms(void) {
+  return g_hold_cfg.after_ms > 0 ? g_hold_cfg.timeout_ms : g_cfg.watchdog_ms;
+}
+
+static void disarm(void) {
+  g_armed = 0;
+  g_have_cmd = 0;
+  set_faults((uint8_t)(g_faults | BB_F_WATCHDOG));
+  motors_apply();
 }
 
 /* -------------------------------------------------------------------------- encoders */
@@ -207,9 +237,9 @@ static void handle_frame(const bb_frame_t *f) {
   uint8_t result;
   switch (f->type) {
     case BB_PWM:
-      if (f->u.pwm.left > BB_PWM_MAX || f->u.pwm.left < -BB_PWM_MAX ||
+      if (!g_armed || f->u.pwm.left > BB_PWM_MAX || f->u.pwm.left < -BB_PWM_MAX ||
           f->u.pwm.right > BB_PWM_MAX || f->u.pwm.right < -BB_PWM_MAX) {
-        return; /* out of range: not a valid command */
+        return; /* disarmed or out of range: not a valid command */
       }
       g_pwm_cmd[0] = f->u.pwm.left;
       g_pwm_cmd[1] = f->u.pwm.right;
@@ -217,7 +247,29 @@ static void handle_frame(const bb_frame_t *f) {
       g_last_cmd_ms = millis();
       g_have_cmd = 1;
       set_faults((uint8_t)(g_faults & (uint8_t)~BB_F_WATCHDOG));
-      motors_apply(); /* at once, not at the next tick */
+      if (g_hold.mode == BB_MODE_HOST || g_hold.mode == BB_MODE_IDLE) {
+        motors_apply(); /* at once, not at the next tick (hold hands back at the tick) */
+      }
+      break;
+    case BB_ARM:
+      if (f->u.arm.arm && g_configured) {
+        g_armed = 1;
+        g_have_cmd = 0; /* motors stay off until the first PWM frame after arming */
+        motors_apply();
+      } else {
+        disarm(); /* e-stop: motors off at once */
+      }
+      break;
+    case BB_HOLD_CONFIG:
+      result = bb_hold_check(&f->u.hold_config);
+      if (result == BB_ACK_OK) {
+        g_hold_cfg = f->u.hold_config;
+      }
+      out.type = BB_HOLD_ACK;
+      out.u.hold_ack.config_seq = f->seq;
+      out.u.hold_ack.result = result;
+      out.u.hold_ack.config = g_hold_cfg;
+      send_frame(&out);
       break;
     case BB_HEARTBEAT:
       g_last_hb_ms = millis();
@@ -229,6 +281,7 @@ static void handle_frame(const bb_frame_t *f) {
       break;
     case BB_CONFIG:
       result = bb_config_check(&f->u.config);
+      disarm(); /* a (re)configuration always comes back disarmed */
       if (result == BB_ACK_OK) {
         apply_config(&f->u.config);
         g_configured = 1;
@@ -289,6 +342,17 @@ static void sample_and_send(uint8_t overrun) {
       g_pitch = TILT_ALPHA * (g_pitch + gy * dt) + (1.0f - TILT_ALPHA) * acc_pitch;
     }
   }
+  if (g_imu_ok) {
+    g_rate = gy;
+  }
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    f.u.sensor.enc[0] = ENC_L_SIGN * g_enc[0];
+    f.u.sensor.enc[1] = ENC_R_SIGN * g_enc[1];
+  }
+  g_wheel_cps = 0.5f * (float)((f.u.sensor.enc[0] - g_prev_enc[0]) +
+                               (f.u.sensor.enc[1] - g_prev_enc[1])) * (float)g_cfg.rate_hz;
+  g_prev_enc[0] = f.u.sensor.enc[0];
+  g_prev_enc[1] = f.u.sensor.enc[1];
   if (fabsf(g_pitch) > limit || !g_imu_ok) {
     faults |= BB_F_TILT; /* no IMU: we cannot know the tilt, so the motors stay off */
   } else if (fabsf(g_pitch) < 0.5f * limit) {
@@ -301,7 +365,12 @@ static void sample_and_send(uint8_t overrun) {
   set_faults(faults);
   motors_apply();
 
-  if (!(g_faults & (BB_F_WATCHDOG | BB_F_TILT))) status |= BB_ST_MOTORS_ENABLED;
+  if (g_hold.mode == BB_MODE_HOST || g_hold.mode == BB_MODE_HOLD ||
+      g_hold.mode == BB_MODE_HANDBACK) {
+    status |= BB_ST_MOTORS_ENABLED;
+  }
+  if (g_armed) status |= BB_ST_ARMED;
+  if (g_hold.mode == BB_MODE_HOLD || g_hold.mode == BB_MODE_HANDBACK) status |= BB_ST_HOLD;
   if (g_imu_ok) status |= BB_ST_IMU_OK;
   if (g_configured) status |= BB_ST_CONFIGURED;
   if (g_have_hb && millis() - g_last_hb_ms < HOST_ALIVE_MS) status |= BB_ST_HOST_ALIVE;
@@ -314,14 +383,13 @@ static void sample_and_send(uint8_t overrun) {
   f.u.sensor.gyro[0] = gyro[0];
   f.u.sensor.gyro[1] = gyro[1];
   f.u.sensor.gyro[2] = gyro[2];
-  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-    f.u.sensor.enc[0] = ENC_L_SIGN * g_enc[0];
-    f.u.sensor.enc[1] = ENC_R_SIGN * g_enc[1];
-  }
   f.u.sensor.status = status;
   f.u.sensor.faults = g_faults;
   f.u.sensor.last_cmd_seq = g_last_cmd_seq;
   f.u.sensor.rx_errors = (uint16_t)rx_errors;
+  f.u.sensor.mode = g_hold.mode;
+  f.u.sensor.hold_entries = g_hold.entries;
+  f.u.sensor.hold_handbacks = g_hold.handbacks;
   send_frame(&f);
 }
 
@@ -351,6 +419,7 @@ void setup() {
   Wire.setWireTimeout(I2C_TIMEOUT_US, true);
 #endif
   bb_decoder_init(&g_dec);
+  bb_hold_init(&g_hold);
   g_cfg.rate_hz = DEFAULT_RATE_HZ;
   g_cfg.accel_range_g = DEFAULT_ACCEL_RANGE_G;
   g_cfg.gyro_range_dps = DEFAULT_GYRO_RANGE_DPS;
@@ -369,9 +438,9 @@ void loop() {
   wdt_reset();
   poll_rx();
   now = millis();
-  /* Failsafe 1: no valid PWM frame within the watchdog time -> motors off (checked every loop
-   * pass, i.e. well within 1 ms of the deadline). */
-  if (!g_have_cmd || now - g_last_cmd_ms > g_cfg.watchdog_ms) {
+  /* Failsafe 1: no valid PWM frame within the motor timeout (the hold timeout with hold on,
+   * else the CONFIG watchdog) -> motors off (checked every loop pass, well within 1 ms). */
+  if (!g_have_cmd || now - g_last_cmd_ms > motor_timeout_ms()) {
     if (!(g_faults & BB_F_WATCHDOG)) {
       set_faults((uint8_t)(g_faults | BB_F_WATCHDOG));
       motors_apply();

@@ -103,6 +103,26 @@ static void put_config(uint8_t *p, const bb_config_t *c) {
   p[9] = c->dlpf;
 }
 
+static void put_hold(uint8_t *p, const bb_hold_config_t *c) {
+  put_u32(p, (uint32_t)c->k_tilt);
+  put_u32(p + 4, (uint32_t)c->k_rate);
+  put_u32(p + 8, (uint32_t)c->k_wheel);
+  put_u16(p + 12, c->after_ms);
+  put_u16(p + 14, c->timeout_ms);
+  p[16] = c->handback_ticks;
+  p[17] = c->dead_zone;
+}
+
+static void get_hold(const uint8_t *p, bb_hold_config_t *c) {
+  c->k_tilt = (int32_t)get_u32(p);
+  c->k_rate = (int32_t)get_u32(p + 4);
+  c->k_wheel = (int32_t)get_u32(p + 8);
+  c->after_ms = get_u16(p + 12);
+  c->timeout_ms = get_u16(p + 14);
+  c->handback_ticks = p[16];
+  c->dead_zone = p[17];
+}
+
 static void get_config(const uint8_t *p, bb_config_t *c) {
   c->rate_hz = get_u16(p);
   c->accel_range_g = p[2];
@@ -114,7 +134,7 @@ static void get_config(const uint8_t *p, bb_config_t *c) {
 
 uint8_t bb_payload_size(uint8_t type) {
   switch (type) {
-    case BB_SENSOR: return 30;
+    case BB_SENSOR: return 35;
     case BB_HEARTBEAT_ECHO: return 8;
     case BB_CONFIG_ACK: return 13;
     case BB_FAULT: return 6;
@@ -122,6 +142,9 @@ uint8_t bb_payload_size(uint8_t type) {
     case BB_PWM: return 6;
     case BB_HEARTBEAT: return 4;
     case BB_CONFIG: return 10;
+    case BB_ARM: return 1;
+    case BB_HOLD_CONFIG: return 18;
+    case BB_HOLD_ACK: return 21;
     default: return 0;
   }
 }
@@ -150,6 +173,20 @@ size_t bb_pack_raw(const bb_frame_t *f, uint8_t *raw) {
       p[25] = f->u.sensor.faults;
       put_u16(p + 26, f->u.sensor.last_cmd_seq);
       put_u16(p + 28, f->u.sensor.rx_errors);
+      p[30] = f->u.sensor.mode;
+      put_u16(p + 31, f->u.sensor.hold_entries);
+      put_u16(p + 33, f->u.sensor.hold_handbacks);
+      break;
+    case BB_ARM:
+      p[0] = f->u.arm.arm;
+      break;
+    case BB_HOLD_CONFIG:
+      put_hold(p, &f->u.hold_config);
+      break;
+    case BB_HOLD_ACK:
+      put_u16(p, f->u.hold_ack.config_seq);
+      p[2] = f->u.hold_ack.result;
+      put_hold(p + 3, &f->u.hold_ack.config);
       break;
     case BB_HEARTBEAT_ECHO:
       put_u32(p, f->u.heartbeat_echo.token);
@@ -237,6 +274,20 @@ uint8_t bb_parse_raw(const uint8_t *raw, size_t len, bb_frame_t *f) {
       f->u.sensor.faults = p[25];
       f->u.sensor.last_cmd_seq = get_u16(p + 26);
       f->u.sensor.rx_errors = get_u16(p + 28);
+      f->u.sensor.mode = p[30];
+      f->u.sensor.hold_entries = get_u16(p + 31);
+      f->u.sensor.hold_handbacks = get_u16(p + 33);
+      break;
+    case BB_ARM:
+      f->u.arm.arm = p[0];
+      break;
+    case BB_HOLD_CONFIG:
+      get_hold(p, &f->u.hold_config);
+      break;
+    case BB_HOLD_ACK:
+      f->u.hold_ack.config_seq = get_u16(p);
+      f->u.hold_ack.result = p[2];
+      get_hold(p + 3, &f->u.hold_ack.config);
       break;
     case BB_HEARTBEAT_ECHO:
       f->u.heartbeat_echo.token = get_u32(p);
@@ -339,6 +390,22 @@ uint8_t bb_config_check(const bb_config_t *c) {
   }
   if (c->dlpf > 6) {
     return BB_ACK_BAD_DLPF;
+  }
+  return BB_ACK_OK;
+}
+
+uint8_t bb_hold_check(const bb_hold_config_t *c) {
+  if (c->after_ms != 0 &&
+      !(c->after_ms >= 10 && c->after_ms < c->timeout_ms && c->timeout_ms <= BB_HOLD_TIMEOUT_MAX_MS)) {
+    return BB_ACK_BAD_HOLD_TIMING;
+  }
+  if (c->handback_ticks > BB_HOLD_HANDBACK_MAX || c->dead_zone > 200) {
+    return BB_ACK_BAD_HOLD_TIMING;
+  }
+  if (c->k_tilt > BB_HOLD_GAIN_MAX || c->k_tilt < -BB_HOLD_GAIN_MAX ||
+      c->k_rate > BB_HOLD_GAIN_MAX || c->k_rate < -BB_HOLD_GAIN_MAX ||
+      c->k_wheel > BB_HOLD_GAIN_MAX || c->k_wheel < -BB_HOLD_GAIN_MAX) {
+    return BB_ACK_BAD_HOLD_GAIN;
   }
   return BB_ACK_OK;
 }

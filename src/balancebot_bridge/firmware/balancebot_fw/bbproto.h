@@ -16,7 +16,7 @@
 extern "C" {
 #endif
 
-#define BB_PROTOCOL_VERSION 1u
+#define BB_PROTOCOL_VERSION 2u
 #define BB_HEADER_BYTES 4u
 #define BB_CRC_BYTES 2u
 #define BB_MAX_FRAME 64u                       /* unencoded: header + payload + CRC */
@@ -29,16 +29,21 @@ enum bb_type {
   BB_CONFIG_ACK = 0x03,
   BB_FAULT = 0x04,
   BB_HELLO = 0x05,
+  BB_HOLD_ACK = 0x06,
   BB_PWM = 0x11,
   BB_HEARTBEAT = 0x12,
-  BB_CONFIG = 0x13
+  BB_CONFIG = 0x13,
+  BB_ARM = 0x14,
+  BB_HOLD_CONFIG = 0x15
 };
 
 enum bb_status_bits {
   BB_ST_MOTORS_ENABLED = 0x01,
   BB_ST_IMU_OK = 0x02,
   BB_ST_CONFIGURED = 0x04,
-  BB_ST_HOST_ALIVE = 0x08
+  BB_ST_HOST_ALIVE = 0x08,
+  BB_ST_ARMED = 0x10,
+  BB_ST_HOLD = 0x20
 };
 
 enum bb_fault_bits {
@@ -67,8 +72,15 @@ enum bb_ack_result {
   BB_ACK_BAD_GYRO_RANGE = 3,
   BB_ACK_BAD_WATCHDOG = 4,
   BB_ACK_BAD_FALL_LIMIT = 5,
-  BB_ACK_BAD_DLPF = 6
+  BB_ACK_BAD_DLPF = 6,
+  BB_ACK_BAD_HOLD_TIMING = 7,
+  BB_ACK_BAD_HOLD_GAIN = 8,
+  BB_ACK_NOT_CONFIGURED = 9
 };
+
+#define BB_HOLD_GAIN_MAX 100000000L
+#define BB_HOLD_TIMEOUT_MAX_MS 5000u
+#define BB_HOLD_HANDBACK_MAX 50u
 
 typedef struct {
   uint32_t t_us;
@@ -79,6 +91,9 @@ typedef struct {
   uint8_t faults;
   uint16_t last_cmd_seq;
   uint16_t rx_errors;
+  uint8_t mode;            /* enum bb_mode (bbhold.h) */
+  uint16_t hold_entries;   /* wrapping */
+  uint16_t hold_handbacks; /* wrapping */
 } bb_sensor_t;
 
 typedef struct {
@@ -123,6 +138,26 @@ typedef struct {
 } bb_hello_t;
 
 typedef struct {
+  uint8_t arm;
+} bb_arm_t;
+
+typedef struct {            /* gains in micro-duty per rad, per rad/s, per count/s */
+  int32_t k_tilt;
+  int32_t k_rate;
+  int32_t k_wheel;
+  uint16_t after_ms;        /* 0: hold off */
+  uint16_t timeout_ms;
+  uint8_t handback_ticks;
+  uint8_t dead_zone;
+} bb_hold_config_t;
+
+typedef struct {
+  uint16_t config_seq;
+  uint8_t result;
+  bb_hold_config_t config;
+} bb_hold_ack_t;
+
+typedef struct {
   uint8_t type;
   uint16_t seq;
   union {
@@ -134,6 +169,9 @@ typedef struct {
     bb_config_ack_t config_ack;
     bb_fault_t fault;
     bb_hello_t hello;
+    bb_arm_t arm;
+    bb_hold_config_t hold_config;
+    bb_hold_ack_t hold_ack;
   } u;
 } bb_frame_t;
 
@@ -185,6 +223,9 @@ uint8_t bb_decoder_feed(bb_decoder_t *d, uint8_t byte, bb_frame_t *out);
 
 /* Validate a configuration (same rules as ConfigFrame.check in Python); returns bb_ack_result. */
 uint8_t bb_config_check(const bb_config_t *c);
+
+/* Validate a hold configuration (HoldConfigFrame.check in Python); returns bb_ack_result. */
+uint8_t bb_hold_check(const bb_hold_config_t *c);
 
 #ifdef __cplusplus
 }

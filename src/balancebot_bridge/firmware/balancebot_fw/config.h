@@ -5,7 +5,7 @@
 #ifndef BALANCEBOT_CONFIG_H
 #define BALANCEBOT_CONFIG_H
 
-#define FIRMWARE_VERSION 0x0100u
+#define FIRMWARE_VERSION 0x0200u /* protocol v2: ARM, HOLD_CONFIG, hold mode */
 #define SERIAL_BAUD 115200UL
 
 /* L298N: ENA/ENB are PWM inputs (jumpers removed), IN1..IN4 select the direction. Pins 9 and 10

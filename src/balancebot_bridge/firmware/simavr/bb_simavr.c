@@ -4,13 +4,15 @@
  *   bb_simavr FIRMWARE.elf SECONDS
  * Prints "PTY <slave path>" once the UART is connected, then "DONE <simulated s> <wall s>".
  * Build: gcc -O2 -Wall -Wextra -I/usr/include/simavr bb_simavr.c -lsimavr -lsimavrparts -lelf
- *        -lpthread -lutil
+ *        -lpthread -lutil -lm
  * A minimal MPU6050 register model answers on I2C address 0x68 (register pointer + auto-increment,
  * WHO_AM_I 0x68): the robot stands upright (accel z = +8192 counts, 1 g at +-4 g) until the
- * simulated time BB_SIMAVR_TILT_AT (env, s), then reads 60 deg forward tilt. Every change of the
+ * simulated time BB_SIMAVR_TILT_AT (env, s), then reads BB_SIMAVR_TILT_DEG (env, default 60) deg
+ * forward tilt. Every change of the
  * L298N direction pins IN1..IN4 (D22..D25 = PA0..PA3) is printed as "PIN <n> <level> <t_us>".
  */
 #define _POSIX_C_SOURCE 200809L
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -34,6 +36,7 @@ typedef struct {
   uint8_t ptr_set;
   uint8_t selected;
   double tilt_at_s;
+  double tilt_deg;
   uint8_t tilted;
 } mpu_t;
 
@@ -51,7 +54,8 @@ static void mpu_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
   v.u.v = value;
   if (!m->tilted && m->tilt_at_s >= 0 &&
       (double)m->avr->cycle / (double)m->avr->frequency >= m->tilt_at_s) {
-    mpu_set_accel(m, (int16_t)-7094, 4096); /* 60 deg forward: -sin, cos at 8192 LSB/g */
+    double rad = m->tilt_deg * 3.14159265358979 / 180.0; /* forward: -sin, cos at 8192 LSB/g */
+    mpu_set_accel(m, (int16_t)(-8192.0 * sin(rad)), (int16_t)(8192.0 * cos(rad)));
     m->tilted = 1;
   }
   if (v.u.twi.msg & TWI_COND_STOP) {
@@ -87,10 +91,11 @@ static void mpu_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
 
 static const char *mpu_irq_names[2] = {"8>mpu.in", "32<mpu.out"};
 
-static void mpu_attach(avr_t *avr, mpu_t *m, double tilt_at_s) {
+static void mpu_attach(avr_t *avr, mpu_t *m, double tilt_at_s, double tilt_deg) {
   memset(m, 0, sizeof *m);
   m->avr = avr;
   m->tilt_at_s = tilt_at_s;
+  m->tilt_deg = tilt_deg;
   m->reg[0x75] = MPU_ADDR7;
   mpu_set_accel(m, 0, 8192);
   m->irq = avr_alloc_irq(&avr->irq_pool, 0, 2, mpu_irq_names);
@@ -139,7 +144,8 @@ int main(int argc, char **argv) {
   avr->frequency = 16000000;
   avr->log = 0;
   avr_load_firmware(avr, &fw);
-  mpu_attach(avr, &mpu, tilt_env ? atof(tilt_env) : -1.0);
+  mpu_attach(avr, &mpu, tilt_env ? atof(tilt_env) : -1.0,
+             getenv("BB_SIMAVR_TILT_DEG") ? atof(getenv("BB_SIMAVR_TILT_DEG")) : 60.0);
   for (pin = 0; pin < 4; ++pin) {
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('A'), pin), pin_hook, avr);
   }

@@ -3,11 +3,13 @@
  *   test_bbproto VECTORS   check every line of the shared vectors file; exit 1 on any failure
  *   test_bbproto --stdin   for each input line "<wire hex>" print "<result> <type> <seq> <fields>"
  *                          (used by the Python cross-check of the two decoders)
+ * Also the hold-mode state machine (bbhold.c) against the "holdseq"/"hold" lines.
  */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "../balancebot_fw/bbhold.h"
 #include "../balancebot_fw/bbproto.h"
 
 #define MAX_FIELDS 16
@@ -56,7 +58,8 @@ static int type_from_name(const char *name) {
   static const struct { const char *name; int type; } names[] = {
     {"SENSOR", BB_SENSOR}, {"HEARTBEAT_ECHO", BB_HEARTBEAT_ECHO}, {"CONFIG_ACK", BB_CONFIG_ACK},
     {"FAULT", BB_FAULT}, {"HELLO", BB_HELLO}, {"PWM", BB_PWM}, {"HEARTBEAT", BB_HEARTBEAT},
-    {"CONFIG", BB_CONFIG}};
+    {"CONFIG", BB_CONFIG}, {"ARM", BB_ARM}, {"HOLD_CONFIG", BB_HOLD_CONFIG},
+    {"HOLD_ACK", BB_HOLD_ACK}};
   size_t i;
   for (i = 0; i < sizeof names / sizeof names[0]; ++i) {
     if (strcmp(names[i].name, name) == 0) return names[i].type;
@@ -71,6 +74,27 @@ static int result_from_name(const char *name) {
     if (strcmp(names[i], name) == 0) return i;
   }
   return -1;
+}
+
+static void hold_from(const long long *v, bb_hold_config_t *c) {
+  c->k_tilt = (int32_t)v[0];
+  c->k_rate = (int32_t)v[1];
+  c->k_wheel = (int32_t)v[2];
+  c->after_ms = (uint16_t)v[3];
+  c->timeout_ms = (uint16_t)v[4];
+  c->handback_ticks = (uint8_t)v[5];
+  c->dead_zone = (uint8_t)v[6];
+}
+
+static int hold_to(const bb_hold_config_t *c, long long *v) {
+  v[0] = c->k_tilt;
+  v[1] = c->k_rate;
+  v[2] = c->k_wheel;
+  v[3] = c->after_ms;
+  v[4] = c->timeout_ms;
+  v[5] = c->handback_ticks;
+  v[6] = c->dead_zone;
+  return 7;
 }
 
 static void config_from(const long long *v, bb_config_t *c) {
@@ -108,7 +132,19 @@ static int flatten(const bb_frame_t *f, long long *v) {
       v[10] = f->u.sensor.faults;
       v[11] = f->u.sensor.last_cmd_seq;
       v[12] = f->u.sensor.rx_errors;
-      return 13;
+      v[13] = f->u.sensor.mode;
+      v[14] = f->u.sensor.hold_entries;
+      v[15] = f->u.sensor.hold_handbacks;
+      return 16;
+    case BB_ARM:
+      v[0] = f->u.arm.arm;
+      return 1;
+    case BB_HOLD_CONFIG:
+      return hold_to(&f->u.hold_config, v);
+    case BB_HOLD_ACK:
+      v[0] = f->u.hold_ack.config_seq;
+      v[1] = f->u.hold_ack.result;
+      return 2 + hold_to(&f->u.hold_ack.config, v + 2);
     case BB_PWM:
       v[0] = f->u.pwm.left;
       v[1] = f->u.pwm.right;
@@ -157,6 +193,16 @@ static void unflatten(int type, const long long *v, bb_frame_t *f) {
       f->u.sensor.faults = (uint8_t)v[10];
       f->u.sensor.last_cmd_seq = (uint16_t)v[11];
       f->u.sensor.rx_errors = (uint16_t)v[12];
+      f->u.sensor.mode = (uint8_t)v[13];
+      f->u.sensor.hold_entries = (uint16_t)v[14];
+      f->u.sensor.hold_handbacks = (uint16_t)v[15];
+      break;
+    case BB_ARM: f->u.arm.arm = (uint8_t)v[0]; break;
+    case BB_HOLD_CONFIG: hold_from(v, &f->u.hold_config); break;
+    case BB_HOLD_ACK:
+      f->u.hold_ack.config_seq = (uint16_t)v[0];
+      f->u.hold_ack.result = (uint8_t)v[1];
+      hold_from(v + 2, &f->u.hold_ack.config);
       break;
     case BB_PWM:
       f->u.pwm.left = (int16_t)v[0];
@@ -193,6 +239,9 @@ static void check(int ok, int lineno, const char *what) {
 }
 
 static uint8_t stream[8192];
+static bb_hold_config_t hold_cfg;
+static bb_hold_state_t hold_st;
+static int hold_steps = 0;
 static size_t stream_len = 0;
 static int stream_frames = 0;
 
@@ -262,6 +311,45 @@ static void run_line(char *line, int lineno) {
     parse_fields(fields, v);
     config_from(v, &c);
     check(bb_config_check(&c) == want, lineno, "config check");
+  } else if (strcmp(kind, "holdcfg") == 0) {
+    long long v[MAX_FIELDS];
+    bb_hold_config_t c;
+    char *fields = strtok(NULL, " \n");
+    long want = strtol(strtok(NULL, " \n"), NULL, 10);
+    parse_fields(fields, v);
+    hold_from(v, &c);
+    check(bb_hold_check(&c) == want, lineno, "hold config check");
+  } else if (strcmp(kind, "holdseq") == 0) {
+    long long v[MAX_FIELDS];
+    strtok(NULL, " \n"); /* name */
+    parse_fields(strtok(NULL, " \n"), v);
+    hold_from(v, &hold_cfg);
+    bb_hold_init(&hold_st);
+  } else if (strcmp(kind, "hold") == 0) {
+    /* in: armed,tilt_fault,have_cmd,age_ms,cmd_l,cmd_r,tilt_urad,rate_urad_s,wheel_mcps,wd_ms
+     * out: pwm_l,pwm_r,mode,entries,handbacks,timeouts (PWM within 1 count: float32 duty) */
+    long long v[MAX_FIELDS], w[MAX_FIELDS];
+    bb_hold_in_t in;
+    int16_t out2[2];
+    char *ins = strtok(NULL, " \n");
+    char *outs = strtok(NULL, " \n");
+    parse_fields(ins, v); /* parse_fields uses strtok: take both tokens first */
+    parse_fields(outs, w);
+    in.armed = (uint8_t)v[0];
+    in.tilt_fault = (uint8_t)v[1];
+    in.have_cmd = (uint8_t)v[2];
+    in.cmd_age_ms = (uint32_t)v[3];
+    in.cmd_pwm[0] = (int16_t)v[4];
+    in.cmd_pwm[1] = (int16_t)v[5];
+    in.tilt_rad = 1e-6f * (float)v[6];
+    in.rate_radps = 1e-6f * (float)v[7];
+    in.wheel_cps = 1e-3f * (float)v[8];
+    in.watchdog_ms = (uint16_t)v[9];
+    bb_hold_step(&hold_cfg, &hold_st, &in, out2);
+    ++hold_steps;
+    check(llabs(out2[0] - w[0]) <= 1 && llabs(out2[1] - w[1]) <= 1, lineno, "hold pwm");
+    check(hold_st.mode == w[2] && hold_st.entries == w[3] && hold_st.handbacks == w[4] &&
+          hold_st.timeouts == w[5], lineno, "hold mode/counters");
   } else {
     fail(lineno, "unknown line kind");
   }
@@ -296,8 +384,8 @@ static int run_vectors(const char *path) {
   frames = 0;
   for (i = 0; i < stream_len; ++i) frames += bb_decoder_feed(&d, stream[i], &f);
   check(frames == stream_frames, lineno, "recovers after overflow");
-  printf("bbproto host test: %d checks, %d failures (%d frames, %lu stream bytes)\n", checks,
-         failures, stream_frames, (unsigned long)stream_len);
+  printf("bbproto host test: %d checks, %d failures (%d frames, %lu stream bytes, %d hold "
+         "steps)\n", checks, failures, stream_frames, (unsigned long)stream_len, hold_steps);
   return failures ? 1 : 0;
 }
 
