@@ -6,7 +6,10 @@ runs every controller (default: dflc, t1fnn, fcmac, lqr, pid, and mjaya-dflc whe
 episode runner, computes :func:`balancebot_tuner.metrics.episode_metrics`, aggregates them (mean,
 std, worst over seeds), measures the compute time per control step of every controller in this
 one process, and writes ``comparison.json``, ``comparison.md`` and the figures (Figs 6-9 / 11-14
-style, one seed, all controllers overlaid, plus the DFLC learning parameters). ``--engine``,
+style, one seed, all controllers overlaid, plus the DFLC learning parameters) and the Pareto
+view ``<scenario>_pareto.png``: tilt RMSE against x RMS (marker size: effort) and against effort,
+every controller a point, with the LQR front swept over a grid of its weights (q_theta, q_x, R;
+:data:`PARETO_GRID`, same seeds; ``--no-pareto`` skips it). ``--engine``,
 ``--executor``, ``--scheduler`` (balancebot_tuner.executors) choose how the episodes run; the
 tables do not depend on them.
 """
@@ -68,6 +71,12 @@ TABLE_METRICS = (
     ('final_drift_m', 'final drift abs x (m)', 2),
     ('x_rms_m', 'x RMS (m)', 2),
 )
+
+
+#: LQR weights swept for the Pareto front (q_x_dot, q_theta_dot stay at lqr.DEFAULT_Q's).
+PARETO_GRID = {'q_theta': (100.0, 300.0, 1e3, 3e3, 1e4, 1e5), 'q_x': (1.0, 10.0, 100.0),
+               'r': (0.3, 3.0)}
+PARETO_AXES = ('tilt_rmse_deg', 'x_rms_m', 'effort_integral_nms')
 
 
 class CompareError(ValueError):
@@ -165,6 +174,8 @@ def render_markdown(result: dict[str, Any]) -> str:
         ratio = f' = {us / ref:.2f} x T1FNN' if ref else ''
         lines.append(f'- {name}: {us:.1f} us/step{ratio}')
     lines += ['', 'Paper (Table 3): T1FNN 13 us, FCMAC 17 us, MJaya-DFLC 21 us (1.6 x T1FNN).', '']
+    if result.get('pareto'):
+        lines += pareto_markdown(result['pareto'], result['scenarios'])
     lines += ['## Where and why our numbers disagree with the paper', '']
     lines += disagreement_notes(result)
     lines += ['', '## Figures', '']
@@ -172,6 +183,33 @@ def render_markdown(result: dict[str, Any]) -> str:
         lines.append(f'- [{fig}]({fig})')
     lines.append('')
     return '\n'.join(lines)
+
+
+def pareto_markdown(pareto: dict[str, Any], scenarios: Sequence[str]) -> list[str]:
+    """Controllers against the LQR weight sweep: the dominating weighting with the lowest RMSE."""
+    lines = ['## Against the LQR weight sweep (Pareto view)', '',
+             f"LQR grid: q_theta {pareto['grid']['q_theta']}, q_x {pareto['grid']['q_x']}, "
+             f"R {pareto['grid']['r']} (q_x_dot, q_theta_dot of lqr.DEFAULT_Q), same seeds. A "
+             'weighting dominates a controller when its tilt RMSE, x RMS and effort are all '
+             'no larger (means over the episodes that did not fall; a weighting with a fall '
+             'dominates nothing).', '',
+             '| scenario | controller | tilt RMSE (deg) | x RMS (m) | effort (N*m*s) | '
+             'dominating LQR weightings | lowest-RMSE one: q, R -> RMSE, x RMS, effort | '
+             'RMSE excess |', '|---|---|---|---|---|---|---|---|']
+    for sc in scenarios:
+        for name, p in pareto[sc]['points'].items():
+            d = pareto[sc]['dominance'][name]
+            b = d['best']
+            best = ('-' if b is None else
+                    f"q={[float(f'{v:.3g}') for v in b['q']]}, R={b['r']:g} -> "
+                    f"{b['tilt_rmse_deg']:.3f}, {b['x_rms_m']:.3f}, "
+                    f"{b['effort_integral_nms']:.2f}")
+            excess = '-' if d['rmse_excess'] is None else f"{100 * d['rmse_excess']:.1f} %"
+            cells = [sc, name, *(('n/a' if p[k] is None else f'{p[k]:.3f}')
+                                 for k in PARETO_AXES), str(d['dominated_by']), best, excess]
+            lines.append('| ' + ' | '.join(cells) + ' |')
+    lines.append('')
+    return lines
 
 
 def disagreement_notes(result: dict[str, Any]) -> list[str]:
@@ -303,18 +341,79 @@ def minimum_impulse_peak_deg(scenario: Any, pulse: Any) -> float:
     return math.degrees(peak)
 
 
+def pareto_weights() -> list[dict[str, Any]]:
+    """LQR options of every grid point of :data:`PARETO_GRID` (q, r)."""
+    from balancebot_control.lqr import DEFAULT_Q
+
+    return [{'q': [q_x, DEFAULT_Q[1], q_th, DEFAULT_Q[3]], 'r': r}
+            for q_th in PARETO_GRID['q_theta'] for q_x in PARETO_GRID['q_x']
+            for r in PARETO_GRID['r']]
+
+
+def _means(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    kept = [r for r in rows if not r['fell']]
+    out: dict[str, Any] = {k: (float(np.mean([r[k] for r in kept])) if kept else None)
+                           for k in PARETO_AXES}
+    out['falls'] = len(rows) - len(kept)
+    return out
+
+
+def dominates(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """``a`` is no worse than ``b`` on every axis of :data:`PARETO_AXES` and better on one."""
+    if a['falls'] or any(a[k] is None or b[k] is None for k in PARETO_AXES):
+        return False
+    no_worse = all(a[k] <= b[k] for k in PARETO_AXES)
+    return no_worse and any(a[k] < b[k] for k in PARETO_AXES)
+
+
+def pareto_summary(front: Sequence[dict[str, Any]],
+                   points: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per controller: the LQR weighting with the lowest tilt RMSE among those dominating it."""
+    out = {}
+    for name, p in points.items():
+        dom = [f for f in front if dominates(f, p)]
+        best = min(dom, key=lambda f: f['tilt_rmse_deg']) if dom else None
+        out[name] = {'dominated_by': len(dom), 'best': best,
+                     'rmse_excess': (None if best is None else
+                                     p['tilt_rmse_deg'] / best['tilt_rmse_deg'] - 1.0)}
+    return out
+
+
+def run_pareto(scenarios: Sequence[str], seeds: int, duration: float | None,
+               per_episode: dict[str, dict[str, list]], *, engine: str,
+               executor: Executor | None, workers: int) -> dict[str, Any]:
+    """LQR grid on the same scenarios and seeds; front, controller points, dominance."""
+    from balancebot_tuner.batch_episode import EpisodeJob
+
+    grid = pareto_weights()
+    cells = [(s, g, seed) for s in scenarios for g in range(len(grid)) for seed in range(seeds)]
+    jobs = [EpisodeJob(_scenario(s, duration), 'lqr', seed, grid[g]) for s, g, seed in cells]
+    rows = map_episodes(jobs, _episode_row, engine=engine, executor=executor, workers=workers)
+    out: dict[str, Any] = {'grid': PARETO_GRID}
+    for s in scenarios:
+        front = []
+        for g, opts in enumerate(grid):
+            mine = [r for r, (sc, gi, _) in zip(rows, cells, strict=True) if sc == s and gi == g]
+            front.append({'q': opts['q'], 'r': opts['r'], **_means(mine)})
+        points = {c: _means(per_episode[s][c]) for c in per_episode[s]}
+        out[s] = {'front': front, 'points': points,
+                  'dominance': pareto_summary(front, points)}
+    return out
+
+
 def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int, out: Path, *,
                 workers: int = 2, plot_seed: int = 0, duration: float | None = None,
                 command: str = '', engine: str = 'batch',
-                executor: Executor | None = None) -> dict[str, Any]:
+                executor: Executor | None = None, pareto: bool = True) -> dict[str, Any]:
     """Run everything, write comparison.json/.md and figures into ``out``; return the result.
 
     ``engine`` / ``executor`` (balancebot_tuner.executors): how the episodes run; None builds a
     process pool of ``workers`` (none with 1). The compute times come from the timing pass.
+    ``pareto``: also sweep the LQR weights (:func:`run_pareto`) and draw the Pareto figures.
     """
     from balancebot_tuner.batch_episode import EpisodeJob
     from balancebot_tuner.metrics import aggregate
-    from balancebot_tuner.plots import plot_learning, plot_overlay
+    from balancebot_tuner.plots import plot_learning, plot_overlay, plot_pareto
 
     if seeds < 1:
         msg = f'compare --seeds must be >= 1, got {seeds}'
@@ -335,13 +434,22 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
             executor = stack.enter_context(open_executor('process', workers))
         rows = map_episodes(episode_jobs, _episode_row, engine=engine, executor=executor,
                             workers=workers)
+        per_episode: dict[str, dict[str, list]] = {s: {c: [] for c in controllers}
+                                                   for s in scenarios}
+        for (c, s, _seed, _), metrics in zip(jobs, rows, strict=True):
+            per_episode[s][c].append(metrics)
+        front = (run_pareto(scenarios, seeds, duration, per_episode, engine=engine,
+                            executor=executor, workers=workers) if pareto else None)
     wall = time.perf_counter() - t0
-    per_episode: dict[str, dict[str, list]] = {s: {c: [] for c in controllers} for s in scenarios}
-    for (c, s, _seed, _), metrics in zip(jobs, rows, strict=True):
-        per_episode[s][c].append(metrics)
     agg = {s: {c: aggregate(per_episode[s][c]) for c in controllers} for s in scenarios}
 
     figures: list[str] = []
+    if front is not None:
+        for sc in scenarios:
+            name = f'{sc}_pareto.png'
+            plot_pareto(front[sc]['front'], front[sc]['points'], out / name,
+                        f'{sc}, seeds 0..{seeds - 1}: controllers and the LQR weight sweep')
+            figures.append(name)
     compute_us: dict[str, float] = {}
     for i, sc in enumerate(scenarios):
         trajs, timing = timing_pass(controllers, sc, plot_seed, duration)
@@ -364,7 +472,7 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
         'engine': engine,
         'aggregate': agg, 'episodes': per_episode, 'compute_us': compute_us,
         'paper': PAPER, 'paper_row': PAPER_ROW, 'descriptions': descriptions,
-        'figures': figures,
+        'figures': figures, 'pareto': front,
     }
     (out / 'comparison.json').write_text(json.dumps(result, indent=1, default=float))
     (out / 'comparison.md').write_text(render_markdown(result))
@@ -383,6 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--workers', type=int, default=min(2, os.cpu_count() or 1))
     add_executor_arguments(p, workers=False)
     p.add_argument('--plot-seed', type=int, default=0)
+    p.add_argument('--no-pareto', action='store_true',
+                   help='skip the LQR weight sweep and the Pareto figures')
     p.add_argument('--duration', type=float, default=None,
                    help="override the scenarios' duration_s (tests)")
     return p
@@ -406,7 +516,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             result = run_compare(controllers, args.scenarios, args.seeds, args.out,
                                  workers=cluster_workers(executor, args.workers),
                                  plot_seed=args.plot_seed, duration=args.duration,
-                                 command=command, engine=args.engine, executor=executor)
+                                 command=command, engine=args.engine, executor=executor,
+                                 pareto=not args.no_pareto)
     except (CompareError, ValueError) as exc:
         print(f'compare: {exc}', file=sys.stderr)
         return 2
@@ -414,7 +525,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for c in result['controllers']:
             a = result['aggregate'][sc][c]
             print(f"{sc:6s} {c:11s} falls {a['fell']}/{a['episodes']}  RMSE "
-                  f"{_fmt(a.get('tilt_rmse_deg'), 3)} deg  compute "
+                  f"{_fmt(a.get('tilt_rmse_deg'), 3)} deg  x RMS {_fmt(a.get('x_rms_m'), 3)} m  "
+                  f"effort {_fmt(a.get('effort_integral_nms'), 2)} N*m*s  compute "
                   f"{result['compute_us'].get(c, math.nan):.1f} us")
     print(f'wrote {args.out / "comparison.md"}')
     return 0

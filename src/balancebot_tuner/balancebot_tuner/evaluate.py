@@ -136,7 +136,8 @@ def format_summary(result: Mapping[str, Any]) -> str:
             + f"  band {result['band_deg']:g} deg"
             + (f"  mismatch {result['mismatch']}" if result.get('mismatch') else ''))
     rows = []
-    for key in METRIC_NAMES:
+    first = ('tilt_rmse_deg', 'x_rms_m', 'effort_integral_nms')   # RMSE with drift and effort
+    for key in (*first, *(k for k in METRIC_NAMES if k not in first)):
         m = result[key]
         rows.append([key, m['mean'], m['std'], m['worst'], m['n']])
     table = cli.format_table(['metric', 'mean', 'std', 'worst', 'n'], rows)

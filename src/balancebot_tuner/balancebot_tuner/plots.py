@@ -96,6 +96,16 @@ def plot_learning(traj: Any, path: Path | str, title: str = '') -> Path:
             ax.legend(fontsize=6)
     for ax in axes[-1]:
         ax.set_xlabel('time (s)')
+    return _save(plt, fig, title, path)
+
+
+def finite_or_nan(v: Any) -> float:
+    """``float(v)`` or NaN for None (table helper)."""
+    return math.nan if v is None else float(v)
+
+
+def _save(plt: Any, fig: Any, title: str, path: Path | str) -> Path:
+    """Suptitle, tight layout, PNG at 110 dpi, close; returns the path."""
     fig.suptitle(title)
     fig.tight_layout()
     out = Path(path)
@@ -104,6 +114,58 @@ def plot_learning(traj: Any, path: Path | str, title: str = '') -> Path:
     return out
 
 
-def finite_or_nan(v: Any) -> float:
-    """``float(v)`` or NaN for None (table helper)."""
-    return math.nan if v is None else float(v)
+def _front_2d(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Non-dominated points of (x, y), both minimised, sorted by x."""
+    out: list[tuple[float, float]] = []
+    for x, y in sorted(points):
+        if not out or y < out[-1][1]:
+            out.append((x, y))
+    return out
+
+
+def plot_pareto(front: list[Mapping[str, Any]], points: Mapping[str, Mapping[str, Any]],
+                path: Path | str, title: str = '') -> Path:
+    """Tilt RMSE vs x RMS (marker area: effort) and vs effort; LQR sweep grey, front a line.
+
+    ``front``: one dict per LQR weighting (``tilt_rmse_deg``, ``x_rms_m``,
+    ``effort_integral_nms``, ``falls``); ``points``: controller name -> the same keys.
+    Weightings with a fall are drawn as crosses and left out of the front.
+    """
+    if not points:
+        msg = 'plot_pareto needs at least one controller point'
+        raise PlotError(msg)
+    plt = _pyplot()
+    keys = ('x_rms_m', 'effort_integral_nms')
+    labels = ('x RMS (m)', 'effort: integral of abs(u) dt (N*m*s)')
+    ok = [f for f in front if not f['falls'] and f['tilt_rmse_deg'] is not None]
+    bad = [f for f in front if f['falls'] and f['tilt_rmse_deg'] is not None]
+    efforts = [p['effort_integral_nms'] for p in [*ok, *points.values()]
+               if p['effort_integral_nms'] is not None]
+    scale = 120.0 / max(max(efforts, default=1.0), 1e-9)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    for ax, key, label in zip(axes, keys, labels, strict=True):
+        size = (lambda p: scale * p['effort_integral_nms']) if key == 'x_rms_m' else (
+            lambda _p: 25.0)
+        ax.scatter([f[key] for f in ok], [f['tilt_rmse_deg'] for f in ok],
+                   s=[size(f) for f in ok], color='0.65', alpha=0.6, label='LQR weight sweep')
+        if bad:
+            ax.scatter([f[key] for f in bad], [f['tilt_rmse_deg'] for f in bad], marker='x',
+                       color='0.5', label='LQR weighting with falls')
+        fr = _front_2d([(f[key], f['tilt_rmse_deg']) for f in ok])
+        if fr:
+            ax.plot(*zip(*fr, strict=True), '-', color='0.3', lw=1.0, label='LQR front')
+        for rank, (name, p) in enumerate(points.items()):
+            if p['tilt_rmse_deg'] is None:
+                continue
+            ax.scatter([p[key]], [p['tilt_rmse_deg']], s=[max(size(p), 20.0)],
+                       color=f'C{rank}', edgecolor='k', zorder=3,
+                       label=name + (f" ({p['falls']} falls)" if p['falls'] else ''))
+            ax.annotate(name, (p[key], p['tilt_rmse_deg']), textcoords='offset points',
+                        xytext=(5, 4), fontsize=8)
+        if key == 'x_rms_m':
+            ax.set_xscale('log')
+        ax.set_xlabel(label + (' - marker area: effort' if key == 'x_rms_m' else ''))
+        ax.grid(True, which='both', alpha=0.3)
+    axes[0].set_ylabel('tilt RMSE (deg)')
+    axes[1].legend(fontsize=7, loc='best')
+    return _save(plt, fig, title, path)
