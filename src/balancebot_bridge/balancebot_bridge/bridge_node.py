@@ -27,7 +27,9 @@ Sample k is stamped with its board time mapped to the node clock: offset = the s
 ``t_rx - t_board`` seen (the least-delayed frame), allowed to creep up by ``CLOCK_SLEW`` s/s to
 follow crystal drift. The node's own command watchdog sends PWM 0 once commands are older than
 ``command_timeout_s``; the board stops the motors by itself after ``board_watchdog_ms``. On
-shutdown the node sends PWM 0 before closing the port.
+shutdown the node sends PWM 0 and ARM 0 before closing the port. The link itself runs in its own
+OS process (:mod:`balancebot_bridge.link_process`, ``link_process: true``) so that a
+``publish()`` blocked inside DDS (GIL held) delays commands but never silences the link.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from std_srvs.srv import SetBool, Trigger
 from balancebot_bridge import hold, motor_map
 from balancebot_bridge import protocol as p
 from balancebot_bridge.link import SerialLink
+from balancebot_bridge.link_process import LinkProcess
 from balancebot_node_helpers import diagnostics
 
 WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
@@ -221,14 +224,18 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._estops = 0
         self._commands_disarmed = 0
         self._stale_events = 0
+        self._host_alive = False
+        self._host_silent_events = 0
 
-        self._link = SerialLink(
+        link_cls = LinkProcess if gp('link_process').value else SerialLink
+        self._link = link_cls(
             str(gp('port').value), int(gp('baud_rate').value), self._on_frame,
             on_connect=self._on_connect, on_disconnect=self._on_disconnect,
             reset_wait_s=float(gp('reset_wait_s').value),
             reconnect_period_s=float(gp('reconnect_period_s').value),
             link_timeout_s=float(gp('link_timeout_s').value),
-            log=lambda m: self.get_logger().info(m))
+            log=lambda m: self.get_logger().info(m),
+            heartbeat_period_s=float(gp('heartbeat_period_s').value))
         self._hb_timer = self.create_timer(float(gp('heartbeat_period_s').value),
                                            self._on_heartbeat)
         self._wd_timer = self.create_timer(0.01, self._on_watchdog)
@@ -316,6 +323,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             description='Invert the back-EMF with the measured wheel speed (else the linear map '
                         'duty = torque / stall torque). The measured speed lags by Ts/2, which '
                         'over-delivers alternating torques: see docs/serial-protocol.md.'))
+        d('link_process', True, ro('Run the serial link (read, decode, writes, reconnect) in its '
+                                   'own OS process, where a publish() blocked in DDS cannot '
+                                   'stop it (link_process.py); false: a thread of this node.'))
         d('auto_arm', False, ro('Arm the board after every configuration (tests and the HIL '
                                 'only; on the robot arm explicitly with ~/arm).'))
         d('hold_after_s', 0.025, ro('Board hold mode: the on-board law balances once the newest '
@@ -527,6 +537,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._prev_enc, self._prev_board_s = enc, board_s
         self._wheel_speed = (float(vel[0]), float(vel[1]))
         self._board_faults, self._board_status = msg.faults, msg.status
+        if self._host_alive and not msg.status & p.Status.HOST_ALIVE:
+            self._host_silent_events += 1   # the board heard no heartbeat for 0.5 s
+        self._host_alive = bool(msg.status & p.Status.HOST_ALIVE)
         if msg.status & p.Status.ARMED:
             self._board_armed.set()
         else:
@@ -613,7 +626,8 @@ class SerialBridgeNode(NumericParametersMixin, Node):
                                   throttle_duration_sec=1.0)
 
     def _on_heartbeat(self) -> None:
-        self._link.send(p.HeartbeatFrame(round(time.monotonic() * 1e6) & 0xFFFFFFFF))
+        # The heartbeats themselves are sent by the link (its own process): here only the
+        # repeats of frames the board has not confirmed yet.
         if not self._link.connected.is_set():
             return
         now = time.monotonic()
@@ -681,6 +695,10 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             # DDS matching seen by this node's own endpoints. Fast DDS can hold a publish call
             # (and, as rclpy keeps the GIL there, the whole process) for ~0.3 s while a new
             # subscriber is matched: release the robot only once these are complete.
+            'board_host_silent_events': self._host_silent_events,
+            'link_process_pid': getattr(self._link, 'child_pid', None) or 0,
+            'ipc_dropped_to_link': getattr(self._link, 'ipc_dropped_to_link', 0),
+            'ipc_dropped_to_node': getattr(self._link, 'ipc_dropped_to_node', 0),
             'imu_subscribers': self._imu_pub.get_subscription_count(),
             'joint_state_subscribers': self._joint_pub.get_subscription_count(),
             'command_publishers': self._cmd_sub.get_publisher_count(),

@@ -4,7 +4,9 @@
 resets an Arduino Mega through its auto-reset capacitor; we pulse DTR once more so a board that was
 already running restarts from a known state), waits for the bootloader to hand over to the sketch
 (until a HELLO frame arrives or ``reset_wait_s`` passes), then reads and decodes frames and hands
-them to ``on_frame(frame, t_rx_monotonic_s)``. Any read/write error (unplug), or no byte for
+them to ``on_frame(frame, t_rx_monotonic_s)``; with ``heartbeat_period_s`` > 0 the thread also
+sends a HEARTBEAT (token = CLOCK_MONOTONIC us) at that period while connected, so the board hears a
+live host whenever the link itself runs. Any read/write error (unplug), or no byte for
 ``link_timeout_s`` (a cut wire), closes the port; it is reopened every ``reconnect_period_s``.
 Statistics live in :class:`LinkStats`; the decoder counters in :attr:`SerialLink.decoder`.
 """
@@ -37,6 +39,7 @@ class LinkStats:
     frames_tx: int = 0
     bytes_tx: int = 0
     tx_dropped: int = 0  # frames not sent because the port was closed or the write failed
+    heartbeats_tx: int = 0
 
 
 class SerialLink:
@@ -48,7 +51,8 @@ class SerialLink:
                  reset_wait_s: float = 2.0, reconnect_period_s: float = 1.0,
                  link_timeout_s: float = 0.5, pulse_dtr: bool = True,
                  log: Callable[[str], None] | None = None,
-                 serial_factory: Callable[..., serial.Serial] = serial.Serial) -> None:
+                 serial_factory: Callable[..., serial.Serial] = serial.Serial,
+                 heartbeat_period_s: float = 0.0) -> None:
         if baud <= 0:
             msg = f'baud must be > 0, got {baud!r}'
             raise LinkError(msg)
@@ -67,6 +71,7 @@ class SerialLink:
         self.reconnect_period_s = reconnect_period_s
         self.link_timeout_s = link_timeout_s
         self.pulse_dtr = pulse_dtr
+        self.heartbeat_period_s = heartbeat_period_s
         self.log = log or (lambda _msg: None)
         self.serial_factory = serial_factory
         self.decoder = p.StreamDecoder()
@@ -194,10 +199,14 @@ class SerialLink:
                 self.log(f'link to {self.port} up ({self.baud} baud)')
                 if self.on_connect is not None:
                     self.on_connect()
-                last_rx = time.monotonic()
+                last_rx = next_hb = time.monotonic()
                 while not self._stop.is_set():
                     data = self._read_some(ser)
                     now = time.monotonic()
+                    if self.heartbeat_period_s > 0 and now >= next_hb:
+                        next_hb = now + self.heartbeat_period_s
+                        if self.send(p.HeartbeatFrame(round(now * 1e6) & 0xFFFFFFFF)) is not None:
+                            self.stats.heartbeats_tx += 1
                     if data:
                         last_rx = now
                         self._dispatch(data)

@@ -55,6 +55,7 @@ from balancebot_bridge import protocol as p
 
 FIRMWARE_VERSION = 0x0200  # protocol v2 (config.h)
 HELLO_PERIOD_S = 0.5
+HOST_ALIVE_S = 0.5   # HOST_ALIVE status: a heartbeat in the last 0.5 s (firmware HOST_ALIVE_MS)
 TILT_FILTER_ALPHA = 0.98  # complementary filter weight of the gyro path (same as the firmware)
 STANDARD_GRAVITY = 9.80665
 ACCEL_LSB_PER_G = {2: 16384.0, 4: 8192.0, 8: 4096.0, 16: 2048.0}
@@ -215,6 +216,7 @@ class SimBoard:
         self.released = threading.Event()
         self.release_wall = self.done_wall = math.nan
         self._last_cmd_wall: float | None = None
+        self._last_hb_wall = -math.inf
         self._seq = 0
         self._lock = threading.RLock()
         self._answer = threading.Condition(self._lock)
@@ -417,6 +419,7 @@ class SimBoard:
                 self._answer.notify_all()
             elif isinstance(msg, p.HeartbeatFrame):
                 self.stats.heartbeats += 1
+                self._last_hb_wall = time.monotonic()
                 self._send(p.HeartbeatEchoFrame(msg.token, self._t_us()))
             elif isinstance(msg, p.ArmFrame):
                 if msg.arm and self.configured:
@@ -480,6 +483,8 @@ class SimBoard:
             status |= p.Status.CONFIGURED
         if self.armed:
             status |= p.Status.ARMED
+        if time.monotonic() - self._last_hb_wall < HOST_ALIVE_S:
+            status |= p.Status.HOST_ALIVE
         if mode in (p.Mode.HOST, p.Mode.HOLD, p.Mode.HANDBACK):
             status |= p.Status.MOTORS_ENABLED
         if mode in (p.Mode.HOLD, p.Mode.HANDBACK):

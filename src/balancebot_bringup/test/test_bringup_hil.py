@@ -30,6 +30,8 @@ def test_hil_graph_balances_case1_through_the_serial_link() -> None:
     assert link['crc_errors'] == 0 and link['rejected_frames'] == 0
     assert link['dropped_seq'] == 0 and link['unmatched_commands'] == 0
     assert board['rx_rejected_frames'] == 0 and board['watchdog_trips'] == 0
+    # Armed explicitly by the runner (the board boots disarmed), once; disarmed at shutdown.
+    assert board['arms'] == 1 and board['pwm_frames'] >= 1000
     assert link['rtt_ms_p50'] is not None and link['control_latency_ms_p99'] is not None
     # A /diagnostics snapshot from while the board streamed (lockstep: the graph's pace).
     assert link['frame_rate_hz_during_episode'] > 0.0
