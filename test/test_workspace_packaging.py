@@ -34,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ('balancebot_node_helpers',),
     ('balancebot_sim',),
     ('balancebot_control',),
-    ('balancebot_bridge', 'balancebot_tuner'),
+    ('balancebot_bridge', 'balancebot_tuner', 'balancebot_description'),
     ('balancebot_bringup',),
 )
 PACKAGES = tuple(p for layer in LAYERS for p in layer)
@@ -52,10 +52,12 @@ TEST_PLUGINS = {'python3-pytest-timeout'}
 #: ROS 2 packages released for Jazzy (jazzy/distribution.yaml of the same rosdistro commit).
 ROS_PACKAGES = {'rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'nav_msgs', 'std_srvs',
                 'rosgraph_msgs', 'rcl_interfaces', 'diagnostic_msgs', 'launch', 'launch_ros',
-                'ament_index_python', 'ros2bag', 'rosbag2_storage_mcap', 'builtin_interfaces'}
+                'ament_index_python', 'ros2bag', 'rosbag2_storage_mcap', 'builtin_interfaces',
+                'tf2_msgs'}
 #: Imports with no rosdep key at all (pip-only, pinned in requirements.txt): PyPI name.
 PIP_ONLY = {'skfuzzy': 'scikit-fuzzy', 'crc': 'crc', 'distributed': 'distributed',
-            'dask': 'dask'}
+            'dask': 'dask', 'yourdfpy': 'yourdfpy', 'foxglove': 'foxglove-sdk',
+            'websockets': 'websockets'}
 #: Dependencies of commands a launch file runs (not imports): key -> text the sources must hold.
 COMMAND_DEPENDS = {'ros2bag': "'ros2', 'bag'", 'rosbag2_storage_mcap': "'mcap'"}
 #: Test files that import a package ABOVE theirs (integration tests; a test_depend would make a

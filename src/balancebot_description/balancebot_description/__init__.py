@@ -1,0 +1,1 @@
+"""balancebot robot description: URDF, its publisher, URDF kinematics, viewer configs."""
