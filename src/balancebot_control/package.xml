@@ -12,6 +12,10 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <!-- odometry_node.py publishes /tf when tf2_msgs is importable (full ROS 2 installs; the
+       pip-only wheels lack it and the node then publishes odom only). -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>balancebot_node_helpers</exec_depend>

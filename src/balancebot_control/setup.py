@@ -38,6 +38,7 @@ setup(
             'branch = balancebot_control.branch_node:main',
             'fusion = balancebot_control.fusion_node:main',
             'classical = balancebot_control.classical_node:main',
+            'odometry = balancebot_control.odometry_node:main',
         ],
     },
 )

@@ -37,3 +37,12 @@ classical:
     scenario: case1
     seed: -1
     sample_grid_s: 0.0
+odometry:
+  ros__parameters:
+    scenario: case1
+    odometry_origin: encoder   # encoder (simulator) | start (encoders zeroed at power-on)
+    yaw_mode: planar           # planar (yaw 0) | differential (yaw from the two wheels)
+    odom_frame: odom
+    base_frame: base_link
+    publish_tf: true           # only where tf2_msgs is importable (full ROS 2 install)
+    slip_variance_per_m: 1.0e-4
