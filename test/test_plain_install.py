@@ -39,11 +39,12 @@ SRC = ROOT / 'src'
 NODES = {
     'plant': '~/reset', 'imu_filter': '~/reset', 'tilt_dflc': '~/reset',
     'wheel_dflc': '~/reset', 'branch': '~/reset', 'fusion': '~/reset', 'classical': '~/reset',
-    'tuner': '~/cancel', 'serial_bridge': 'log:serial bridge on',
+    'tuner': '~/cancel', 'serial_bridge': 'log:serial bridge on', 'odometry': '~/reset',
+    'description_publisher': 'log:robot_description published', 'live_view': 'log:live view on',
 }
 #: Long-running non-node executables -> the line they print once up.
 SERVICES = {'sim_board': 'simulated board on'}
-STARTUP_TIMEOUT_S = 240.0   # 9 node processes on 2 loaded cores
+STARTUP_TIMEOUT_S = 240.0   # 12 node processes on 2 loaded cores
 
 
 def _entry_points() -> set[tuple[str, str]]:
@@ -202,6 +203,8 @@ def test_every_node_executable_comes_up_and_stops_on_sigint(plain, tmp_path):
                    '-r', f'__node:={exe}']
             if exe == 'serial_bridge':   # never a real device
                 cmd += ['-p', f'port:={tmp_path / "no_board"}']
+            if exe == 'live_view':       # any free port, not the default 8765
+                cmd += ['-p', 'port:=0']
             log = tmp_path / f'{exe}.log'
             procs[exe] = (plain.start(cmd, log), log)
         context = Context()

@@ -24,6 +24,9 @@
   <exec_depend>balancebot_control</exec_depend>
   <exec_depend>balancebot_bridge</exec_depend>
   <exec_depend>balancebot_tuner</exec_depend>
+  <!-- live_view.py / live_view_node.py (the URDF and its kinematics); graph.py names its
+       description_publisher node. -->
+  <exec_depend>balancebot_description</exec_depend>
   <!-- launch/*.launch.py (full ROS 2 installs only; the pip-only runners do not need them). -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
@@ -35,6 +38,11 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- PyPI `rosbags` (recorder.py, play.py, report.py): rosdep key python3-rosbags-pip. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- Not declared on purpose (pip-only, no rosdep key; requirements.txt pins them):
+       * foxglove (PyPI `foxglove-sdk`): live_view.py serves the graph over the Foxglove
+         WebSocket protocol with it.
+       * websockets (PyPI `websockets`): test_bringup_live_view.py is a WebSocket client of the
+         live view (a rosdep key python3-websockets may exist: not checked). -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- pyproject.toml's pytest addopts pass timeout=600: the plugin must be installed. -->

@@ -38,6 +38,7 @@ setup(
             'demo = balancebot_bringup.demo:main',
             'tune_service = balancebot_bringup.tune_service:main',
             'hil = balancebot_bringup.hil:main',
+            'live_view = balancebot_bringup.live_view_node:main',
         ],
     },
 )

@@ -9,6 +9,12 @@ out/summary.json (metrics per case, bag paths, real-time factor, graph-vs-core c
 mode the same episode is also run by the core runner (balancebot_tuner.episode.run_episode) and the
 largest state difference is reported: the graph must reproduce it.
 
+``--live-view`` adds the robot description, the estimated odometry and the live view to every
+case's graph (balancebot_bringup.graph, ``live_view``): open ``ws://127.0.0.1:8765``
+(``--live-view-port``) in Foxglove with balancebot_description's ``config/foxglove_layout.json``
+while the cases run (``--mode realtime`` shows them at real speed; lockstep runs as fast as the
+graph can). The extra nodes only listen: the metrics are those of the run without them.
+
 Controller fallbacks are stated in the report: ``mjaya-dflc`` without a tuned learning-rate file
 runs the DFLC default rates; if a fuzzy graph cannot run, LQR runs instead. Bad arguments (an
 unknown scenario, a negative timeout, an unwritable ``--out``) are checked before any graph
@@ -46,7 +52,8 @@ def _core_difference(traj: Any, controller: str) -> dict[str, Any]:
 
 
 def run_case(controller: str, scenario: str, mode: str, out: Path, *, seed: int | None,
-             timeout_s: float, runner: str = 'multi') -> dict[str, Any]:
+             timeout_s: float, runner: str = 'multi', live_view: bool = False,
+             live_view_port: int = 8765) -> dict[str, Any]:
     """One scenario: graph run + bag + metrics + figures (see module docstring)."""
     from balancebot_tuner.metrics import episode_metrics
 
@@ -54,7 +61,8 @@ def run_case(controller: str, scenario: str, mode: str, out: Path, *, seed: int 
     from balancebot_bringup.runners import run_graph
 
     config = config_from_settings(controller=controller, scenario=scenario, mode=mode,
-                                  seed=seed, source='sim')
+                                  seed=seed, source='sim', live_view=live_view or None,
+                                  live_view_port=live_view_port if live_view else None)
     bag = out / 'bags' / f'{Path(scenario).stem}_{controller}'
     if bag.exists():
         shutil.rmtree(bag)
@@ -94,6 +102,9 @@ def _check_arguments(args: Any) -> None:
     if not args.timeout > 0.0:
         msg = f'--timeout must be > 0 s, got {args.timeout!r}'
         raise cli.CliError(msg)
+    if not 0 <= args.live_view_port <= 65535:
+        msg = f'--live-view-port must be 0..65535, got {args.live_view_port!r}'
+        raise cli.CliError(msg)
     for scenario in args.scenarios:
         load_scenario(scenario)
         config_from_settings(controller=args.controller, scenario=scenario, mode=args.mode,
@@ -112,6 +123,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--runner', choices=('multi', 'one'), default='multi')
     ap.add_argument('--timeout', type=float, default=600.0, help='per case, s')
     ap.add_argument('--out', default='results/demo')
+    ap.add_argument('--live-view', action='store_true',
+                    help='serve every case live to Foxglove (ws://127.0.0.1:PORT): robot '
+                         'description, estimated odometry and the live_view node join the graph')
+    ap.add_argument('--live-view-port', type=int, default=8765,
+                    help='TCP port of the live view on 127.0.0.1 (default 8765)')
     args = ap.parse_args(argv)
 
     def body() -> int:
@@ -136,13 +152,18 @@ def _run(args: Any, out: Path) -> int:
     cases: dict[str, Any] = {}
     failed: dict[str, str] = {}
     t0 = time.perf_counter()
+    view = {'live_view': args.live_view, 'live_view_port': args.live_view_port}
+    if args.live_view:
+        print(f'demo: live view on ws://127.0.0.1:{args.live_view_port} (Foxglove: Open '
+              'connection -> Foxglove WebSocket; layout: balancebot_description '
+              'config/foxglove_layout.json)', flush=True)
     for scenario in args.scenarios:
         print(f'demo: {scenario} with {controller} ({args.mode}, {args.runner}-process graph)',
               flush=True)
         try:
             cases[Path(scenario).stem] = run_case(controller, scenario, args.mode, out,
                                                   seed=args.seed, timeout_s=args.timeout,
-                                                  runner=args.runner)
+                                                  runner=args.runner, **view)
         except Exception as exc:
             if controller in ('lqr', 'pid'):
                 failed[scenario] = str(exc)
@@ -151,7 +172,7 @@ def _run(args: Any, out: Path) -> int:
             try:
                 cases[Path(scenario).stem] = run_case('lqr', scenario, args.mode, out,
                                                       seed=args.seed, timeout_s=args.timeout,
-                                                      runner=args.runner)
+                                                      runner=args.runner, **view)
             except Exception as exc2:
                 failed[scenario] = str(exc2)
     for case, v in cases.items():

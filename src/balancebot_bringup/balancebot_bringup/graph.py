@@ -14,6 +14,14 @@ Controllers: ``lqr``/``pid`` -> ``classical`` node; ``dflc``, ``dflc-literal``, 
 dflc with the tuned learning rates file, or the default rates with a note when it is absent).
 ``extra_nodes`` appends nodes (e.g. a tuner node) to the same graph. No rclpy in here.
 
+Watching (``describe``, ``live_view``; both off by default, so the default graph is unchanged):
+``describe`` adds ``description_publisher`` (balancebot_description: the URDF on the latched
+``robot_description``) and ``odometry`` (balancebot_control: estimated ``odom`` from the wheels
+and the tilt, ``odom -> base_link`` on ``/tf`` where tf2_msgs exists); ``live_view`` adds both and
+the ``live_view`` node (this package: the topics and the URDF over the Foxglove WebSocket on
+127.0.0.1, port ``live_view_port``). They only listen to the control loop and publish nothing it
+reads, so the episode is the same with or without them (lockstep: bit for bit).
+
 Source ``none`` is the controllers-only graph for bag replay: no plant, no bridge; imu_filter,
 the controller nodes and fusion run with ``use_sim_time: true`` (a parameter override of the
 parameter rclpy declares on every node, never declared by us), so the ``max_age_s`` check of
@@ -77,6 +85,9 @@ class GraphConfig:
     duration_s: float = 0.0
     initial_tilt_deg: float | None = None
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    describe: bool = False
+    live_view: bool = False
+    live_view_port: int = 8765
 
     def check(self) -> GraphConfig:
         """Validate the settings; returns self (raises :class:`GraphError`)."""
@@ -94,6 +105,14 @@ class GraphConfig:
             raise GraphError(msg)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < -1:
             msg = f'graph seed must be an integer >= -1, got {self.seed!r}'
+            raise GraphError(msg)
+        for name in ('describe', 'live_view'):
+            if not isinstance(getattr(self, name), bool):
+                msg = f'graph {name} must be true or false, got {getattr(self, name)!r}'
+                raise GraphError(msg)
+        port = self.live_view_port
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            msg = f'graph live_view_port must be an integer 0..65535, got {port!r}'
             raise GraphError(msg)
         return self
 
@@ -240,11 +259,37 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
                               p('fusion', scenario=config.scenario,
                                 stale_timeout_s=mode_settings.get('fusion_stale_timeout_s'),
                                 **clock)))
+    specs.extend(watch_nodes(config, p, clock))
     specs.extend(extra_nodes)
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         msg = f'graph node names must be unique, got {names}'
         raise GraphError(msg)
+    return specs
+
+
+def watch_nodes(config: GraphConfig, p: Any, clock: dict[str, Any]) -> list[NodeSpec]:
+    """The description publisher, the odometry and the live view, as ``config`` asks.
+
+    ``p(node, **values)`` merges a node's package parameters, ``values`` and the overrides.
+    """
+    if not (config.describe or config.live_view):
+        return []
+    specs = [
+        NodeSpec('description_publisher', 'balancebot_description', 'description_publisher',
+                 'balancebot_description.description_node:DescriptionPublisher',
+                 {**load_package_parameters('balancebot_description').get(
+                     'description_publisher', {}),
+                  **config.overrides.get('description_publisher', {})}),
+        NodeSpec('odometry', 'balancebot_control', 'odometry',
+                 'balancebot_control.odometry_node:OdometryNode',
+                 p('odometry', scenario=config.scenario, **clock)),
+    ]
+    if config.live_view:
+        specs.append(NodeSpec('live_view', 'balancebot_bringup', 'live_view',
+                              'balancebot_bringup.live_view_node:LiveViewNode',
+                              {'port': config.live_view_port,
+                               **config.overrides.get('live_view', {})}))
     return specs
 
 
@@ -290,6 +335,11 @@ LAUNCH_ARGUMENTS = {
              '/tuner/status); needs a fuzzy controller',
     'play': 'rosbag2 directory to replay (source none): ros2 bag play --clock of its '
             '/imu/data_raw and /joint_states',
+    'describe': 'true: add description_publisher (latched robot_description) and odometry '
+                '(odom, and /tf odom -> base_link)',
+    'live_view': 'true: add the live_view node (Foxglove WebSocket on 127.0.0.1; implies '
+                 'describe)',
+    'live_view_port': 'TCP port of the live view (default 8765)',
 }
 
 
@@ -332,10 +382,22 @@ def config_from_launch_values(values: dict[str, str]) -> GraphConfig:
     """GraphConfig from resolved launch-argument strings (empty strings keep the defaults)."""
     typed: dict[str, Any] = {k: v for k, v in values.items()
                              if k in ('source', 'mode', 'controller', 'scenario', 'port') and v}
-    if values.get('seed'):
-        try:
-            typed['seed'] = int(values['seed'])
-        except ValueError:
-            msg = f'launch argument seed must be an integer, got {values["seed"]!r}'
-            raise GraphError(msg) from None
+    for key in ('seed', 'live_view_port'):
+        if values.get(key):
+            try:
+                typed[key] = int(values[key])
+            except ValueError:
+                msg = f'launch argument {key} must be an integer, got {values[key]!r}'
+                raise GraphError(msg) from None
+    for key in ('describe', 'live_view'):
+        text = values.get(key, '').strip().lower()
+        if text:
+            if text not in TRUE_WORDS + FALSE_WORDS:
+                msg = f'launch argument {key} must be true or false, got {values[key]!r}'
+                raise GraphError(msg)
+            typed[key] = text in TRUE_WORDS
     return config_from_settings(**typed)
+
+
+TRUE_WORDS = ('true', '1', 'yes', 'on')
+FALSE_WORDS = ('false', '0', 'no', 'off')

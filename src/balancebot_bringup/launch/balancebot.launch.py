@@ -7,6 +7,11 @@ scenario and seed of the graph, plant without autostart) for
 ``ros2 service call /tuner/tune std_srvs/srv/Trigger``; ``source:=none play:=<bag>`` replays the
 bag's ``/imu/data_raw`` and ``/joint_states`` into the controllers-only graph with
 ``ros2 bag play --clock`` (the nodes run on ``use_sim_time``; docs/ros-interface.md, "Bags").
+``describe:=true`` (the default here) adds the robot description (latched ``robot_description``,
+URDF transforms on ``/tf_static`` and ``/tf``) and the estimated odometry (``odom``, ``/tf``
+``odom -> base_link``) for RViz (``config/balancebot.rviz`` of balancebot_description);
+``live_view:=true`` also serves the graph to Foxglove on ``ws://127.0.0.1:8765``
+(``live_view_port:=``).
 """
 
 from balancebot_bringup.graph import (
@@ -24,7 +29,8 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 DEFAULTS = {'source': '', 'mode': '', 'controller': '', 'scenario': '', 'seed': '', 'port': '',
-            'record': '', 'tuner': 'false', 'play': ''}
+            'record': '', 'tuner': 'false', 'play': '', 'describe': 'true', 'live_view': 'false',
+            'live_view_port': ''}
 
 
 def _nodes(context, *args, **kwargs):

@@ -1,7 +1,9 @@
 """The real robot: ``ros2 launch balancebot_bringup robot.launch.py port:=/dev/ttyACM0``.
 
 Same graph as balancebot.launch.py with ``source:=serial`` and ``mode:=realtime`` preset: the
-serial bridge (balancebot_bridge serial_bridge) replaces the simulated plant.
+serial bridge (balancebot_bridge serial_bridge) replaces the simulated plant. The robot
+description and the estimated odometry run too (``describe:=false`` drops them);
+``live_view:=true`` serves the graph to Foxglove on ``ws://127.0.0.1:8765``.
 """
 
 from balancebot_bringup.graph import build_graph, config_from_launch_values, launch_node_kwargs
@@ -12,7 +14,11 @@ from launch_ros.actions import Node
 
 ARGUMENTS = {'controller': 'controller name (default: bringup.yaml)',
              'scenario': 'scenario giving the model constants (e.g. experiment)',
-             'port': 'serial port of the board'}
+             'port': 'serial port of the board',
+             'describe': 'true (default): robot_description, odom and /tf',
+             'live_view': 'true: Foxglove WebSocket live view on 127.0.0.1',
+             'live_view_port': 'TCP port of the live view (default 8765)'}
+DEFAULTS = {'describe': 'true'}
 
 
 def _nodes(context, *args, **kwargs):
@@ -24,6 +30,6 @@ def _nodes(context, *args, **kwargs):
 
 def generate_launch_description():
     """Launch arguments and the robot graph's nodes."""
-    args = [DeclareLaunchArgument(k, default_value='', description=d)
+    args = [DeclareLaunchArgument(k, default_value=DEFAULTS.get(k, ''), description=d)
             for k, d in ARGUMENTS.items()]
     return LaunchDescription([*args, OpaqueFunction(function=_nodes)])

@@ -1,0 +1,199 @@
+"""Live view core: the graph's topics, the URDF and the transforms over the Foxglove WebSocket.
+
+No rclpy here (``live_view_node.py`` is the thin ROS adapter). A :class:`LiveView` owns one
+``foxglove-sdk`` WebSocket server (protocol subprotocol ``foxglove.websocket.v1``) on its own
+``foxglove.Context``, bound to ``host`` (127.0.0.1 by default) and ``port`` (0: a free port), and:
+
+* forwards ROS topics unchanged: each topic is a channel named by its absolute ROS name
+  (``/imu/data``), message encoding ``cdr`` (the serialized ROS 2 message as rclpy delivers it),
+  schema name the ROS type (``sensor_msgs/msg/Imu``), schema encoding ``ros2msg``, schema data the
+  full message definition from the rosbags Jazzy typestore (what an MCAP bag of the same topic
+  carries), so Foxglove decodes them as it decodes a ROS 2 bag;
+* re-sends the last message of latched topics (``/robot_description``, the plant's episode
+  status) to every client that subscribes later (transient-local has no Foxglove equivalent);
+* publishes ``/tf`` (schema ``foxglove.FrameTransforms``, protobuf): ``odom -> base_link`` from
+  each ``odom`` pose and ``base_link -> link`` for every URDF joint (wheels at their
+  ``joint_states`` angles), so Foxglove's 3D panel can place the URDF model without tf2;
+* publishes ``/live_view/state`` (JSON): tilt and tilt rate in degrees, x and speed from
+  ``odom``, the total wheel torque from ``wheel_torque_cmd``, for the plots of the layout.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections.abc import Iterable
+from typing import Any
+
+#: Topics forwarded by default (relative names resolve in the node's namespace).
+DEFAULT_TOPICS = ('imu/data', 'imu/data_raw', 'joint_states', 'wheel_torque_cmd', 'u_theta',
+                  'u_x', 'odom', 'plant/ground_truth', 'plant/applied_torque',
+                  'plant/episode_status', 'robot_description', '/diagnostics')
+#: Topics whose last message goes to late subscribers (ROS transient local).
+LATCHED_TOPICS = ('robot_description', 'plant/episode_status')
+TF_TOPIC = '/tf'
+STATE_TOPIC = '/live_view/state'
+STATE_SCHEMA = {
+    'type': 'object', 'title': 'balancebot live state',
+    'properties': {name: {'type': 'number', 'description': text} for name, text in (
+        ('t_s', 'stamp of the newest sample, s'),
+        ('theta_deg', 'tilt (imu/data), deg, + = top forward'),
+        ('theta_dot_dps', 'tilt rate (imu/data), deg/s'),
+        ('x_m', 'forward position (odom), m'),
+        ('speed_mps', 'forward speed of the axle (odom), m/s'),
+        ('torque_nm', 'total wheel torque command (wheel_torque_cmd torque.y), N*m'))},
+}
+
+
+class LiveViewError(RuntimeError):
+    """The server cannot start or a topic cannot be served (the message says why)."""
+
+
+def ros2msg_schema(typename: str) -> tuple[str, bytes]:
+    """``(schema name, ros2msg definition)`` of a ROS 2 type from the rosbags Jazzy typestore."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    if typename not in store.types:
+        msg = f'type {typename} is unknown to the rosbags Jazzy typestore'
+        raise LiveViewError(msg)
+    text, _ = store.generate_msgdef(typename, ros_version=2)
+    return typename, text.encode('utf-8')
+
+
+def urdf_transforms(joints: Iterable[Any], positions: dict[str, float]) -> list[tuple[
+        str, str, tuple[float, float, float], tuple[float, float, float, float]]]:
+    """``(parent, child, translation, quaternion)`` of every URDF joint at ``positions`` (rad)."""
+    from balancebot_description.urdf_model import joint_transform
+
+    out = []
+    for joint in joints:
+        xyz, q = joint_transform(joint, float(positions.get(joint.name, 0.0)))
+        out.append((joint.parent, joint.child, xyz, q))
+    return out
+
+
+class LiveView:
+    """One Foxglove WebSocket server and its channels (see module docstring)."""
+
+    def __init__(self, *, host: str = '127.0.0.1', port: int = 8765, urdf: str = '',
+                 name: str = 'balancebot live view') -> None:
+        import foxglove
+        from balancebot_description.urdf_model import parse_joints
+        from foxglove.channels import FrameTransformsChannel
+
+        self._foxglove = foxglove
+        self.context = foxglove.Context()
+        self.joints = parse_joints(urdf) if urdf else []
+        self._lock = threading.Lock()
+        self._channels: dict[str, Any] = {}
+        self._latched: dict[str, bytes] = {}
+        self.counts: dict[str, int] = {}
+        self.state: dict[str, float] = {}
+        self._tf = FrameTransformsChannel(TF_TOPIC, context=self.context)
+        self._state = foxglove.Channel(STATE_TOPIC, schema=STATE_SCHEMA, context=self.context)
+        try:
+            self.server = foxglove.start_server(
+                name=name, host=host, port=int(port), context=self.context,
+                server_listener=_Listener(self))
+        except Exception as exc:
+            msg = f'live view: cannot serve on {host}:{port}: {exc}'
+            raise LiveViewError(msg) from None
+        self.host = host
+
+    @property
+    def port(self) -> int:
+        """The bound port (the free one chosen when 0 was asked)."""
+        return int(self.server.port)
+
+    def topics(self) -> list[str]:
+        """Topics with a channel (forwarded ROS topics)."""
+        return sorted(self._channels)
+
+    def add_topic(self, topic: str, typename: str, *, latched: bool = False) -> None:
+        """Advertise ``topic`` (absolute ROS name) carrying CDR messages of ``typename``."""
+        if topic in self._channels:
+            return
+        name, data = ros2msg_schema(typename)
+        schema = self._foxglove.Schema(name=name, encoding='ros2msg', data=data)
+        channel = self._foxglove.Channel(topic, schema=schema, message_encoding='cdr',
+                                         context=self.context,
+                                         metadata={'latched': 'true' if latched else 'false'})
+        with self._lock:
+            self._channels[topic] = channel
+            if latched:
+                self._latched.setdefault(topic, b'')
+            self.counts[topic] = 0
+
+    def log(self, topic: str, data: bytes, stamp_ns: int | None = None) -> None:
+        """Forward one serialized message (``stamp_ns``: its header stamp, else now)."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            return
+        with self._lock:
+            if topic in self._latched:
+                self._latched[topic] = bytes(data)
+            self.counts[topic] += 1
+        channel.log(bytes(data), log_time=stamp_ns)
+
+    def resend_latched(self, topic: str) -> None:
+        """Log the last message of a latched topic again (a client just subscribed)."""
+        with self._lock:
+            data = self._latched.get(topic)
+            channel = self._channels.get(topic)
+        if data and channel is not None:
+            channel.log(data)
+
+    def joint_states(self, stamp_ns: int, positions: dict[str, float]) -> None:
+        """``/tf`` for every URDF joint at the given joint positions (base_link -> links)."""
+        if self.joints:
+            self._log_transforms(stamp_ns, urdf_transforms(self.joints, positions))
+
+    def odometry(self, stamp_ns: int, frame: str, child: str, *,
+                 position: tuple[float, float, float],
+                 orientation: tuple[float, float, float, float], speed_mps: float) -> None:
+        """``/tf`` ``frame -> child`` from an ``odom`` pose; x and speed into the state."""
+        self._log_transforms(stamp_ns, [(frame, child, position, orientation)])
+        self.update_state(stamp_ns, x_m=position[0], speed_mps=speed_mps)
+
+    def update_state(self, stamp_ns: int, **values: float) -> None:
+        """Merge ``values`` into ``/live_view/state`` and publish it."""
+        with self._lock:
+            self.state.update({k: float(v) for k, v in values.items() if math.isfinite(v)})
+            self.state['t_s'] = stamp_ns * 1e-9
+            payload = dict(self.state)
+        self._state.log(json.dumps(payload))
+
+    def _log_transforms(self, stamp_ns: int, items: list[Any]) -> None:
+        from foxglove.messages import (
+            FrameTransform,
+            FrameTransforms,
+            Quaternion,
+            Timestamp,
+            Vector3,
+        )
+
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        stamp = Timestamp(sec=sec, nsec=nsec)
+        transforms = [FrameTransform(timestamp=stamp, parent_frame_id=parent,
+                                     child_frame_id=child,
+                                     translation=Vector3(x=t[0], y=t[1], z=t[2]),
+                                     rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+                      for parent, child, t, q in items]
+        self._tf.log(FrameTransforms(transforms=transforms))
+
+    def stop(self) -> None:
+        """Stop the server (clients are disconnected)."""
+        self.server.stop()
+
+
+class _Listener:
+    """foxglove ServerListener: re-send latched topics to a client that subscribes."""
+
+    def __init__(self, view: LiveView) -> None:
+        self._view = view
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        del client
+        self._view.resend_latched(channel.topic)
