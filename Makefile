@@ -47,7 +47,8 @@ firmware: setup
 	$(ENV) bash src/balancebot_bridge/firmware/build.sh
 
 hil: setup
-	$(ENV) python -m balancebot_bringup.hil --scenario $(or $(SCENARIO),case1)
+	$(ENV) python -m balancebot_bringup.hil --scenario $(or $(SCENARIO),case1) \
+	    $(if $(HIL_MODE),--mode $(HIL_MODE)) $(if $(RT),--rt-priority $(RT))
 
 tune-service: setup
 	$(ENV) python -m balancebot_bringup.tune_service --population $(POPULATION) \

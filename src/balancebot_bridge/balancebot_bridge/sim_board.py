@@ -149,7 +149,7 @@ class SimBoard:
                  tx_faults: LinkFaults | None = None, rx_faults: LinkFaults | None = None,
                  lockstep_timeout_s: float = 0.25, hold_after_end: bool = True,
                  release_after: int = 20, answer_window: float = 0.9,
-                 motor_back_emf: bool | None = None) -> None:
+                 motor_back_emf: bool | None = None, rt_priority: int | None = None) -> None:
         from balancebot_sim.simulator import Simulator
 
         if mode not in ('realtime', 'lockstep'):
@@ -178,6 +178,7 @@ class SimBoard:
             msg = f'answer_window must be in [0, 1), got {answer_window!r}'
             raise SimBoardError(msg)
         self.answer_window = answer_window
+        self.rt_priority = rt_priority   # SCHED_FIFO priority of the board thread (None: normal)
         self.hold_ticks = 0
         self._answers = 0
         self.sim = Simulator(scenario)
@@ -538,6 +539,8 @@ class SimBoard:
         return out
 
     def _run(self) -> None:
+        if self.rt_priority is not None:   # this thread only (Linux schedules threads)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(self.rt_priority)))
         self._send(p.HelloFrame(RESET_CAUSE_POWER_ON, FIRMWARE_VERSION))
         next_hello = time.monotonic() + HELLO_PERIOD_S
         next_tick = deadline = 0.0

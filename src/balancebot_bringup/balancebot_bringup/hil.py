@@ -207,8 +207,13 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
             log_dir: str | None = None, fault_seed: int = 0,
             bridge_overrides: dict[str, Any] | None = None, mode: str = 'realtime',
             scenario_overrides: dict[str, Any] | None = None,
-            lockstep_timeout_s: float = 0.25, on_tick: Any = None) -> dict[str, Any]:
-    """Run one HIL episode; returns the JSON-ready result (module docstring)."""
+            lockstep_timeout_s: float = 0.25, on_tick: Any = None,
+            rt_priority: int | None = None) -> dict[str, Any]:
+    """Run one HIL episode; returns the JSON-ready result (module docstring).
+
+    ``rt_priority`` (real time, multi-process runner): every node process and the simulated
+    board's thread on SCHED_FIFO at that priority (``MultiProcessRunner(rt_priority=...)``).
+    """
     import dataclasses
 
     import numpy as np
@@ -241,9 +246,14 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     if controller not in CONTROLLERS:   # before the board opens its pty
         msg = f'hil controller must be one of {CONTROLLERS}, got {controller!r}'
         raise HilError(msg)
+    if rt_priority is not None and (mode != 'realtime' or runner == 'one'):
+        msg = (f'rt_priority is for --mode realtime with the multi-process runner, got '
+               f'{mode}/{runner}')
+        raise HilError(msg)
     board = SimBoard(scenario, mode=mode, tx_faults=tx_faults, rx_faults=rx_faults,
                      rng=np.random.default_rng(fault_seed), lockstep_timeout_s=lockstep_timeout_s,
-                     release_after=2**62)   # released below, after the controller reset
+                     release_after=2**62,   # released below, after the controller reset
+                     rt_priority=rt_priority)
     bridge = {'port': board.port, 'reset_wait_s': 0.5,
               'accel_range_g': scenario.sensors.accel_range_g,
               'gyro_range_dps': scenario.sensors.gyro_range_dps,
@@ -269,7 +279,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     monitor, latest = _diagnostics_listener(context, board.port)
     executor.add_node(monitor)
     graph: Any = (OneProcessRunner(specs) if runner == 'one'
-                  else MultiProcessRunner(specs, log_dir=log_dir))
+                  else MultiProcessRunner(specs, log_dir=log_dir, rt_priority=rt_priority))
     t0 = time.perf_counter()
     died: dict[str, int] = {}
     during_episode: dict[str, str] = {}   # the bridge's last /diagnostics before the end
@@ -395,6 +405,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help='probability of a garbage burst before a frame')
     ap.add_argument('--timeout', type=float, default=120.0)
     ap.add_argument('--log-dir', default=None)
+    ap.add_argument('--rt-priority', type=int, default=None,
+                    help='realtime, multi runner: node processes and the board on SCHED_FIFO')
     return ap
 
 
@@ -413,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         faults = LinkFaults(args.flip, args.drop, args.garbage)
         result = run_hil(args.scenario, args.controller, args.seed, runner=args.runner,
                          tx_faults=faults, rx_faults=faults, timeout_s=args.timeout,
-                         log_dir=args.log_dir, mode=args.mode)
+                         log_dir=args.log_dir, mode=args.mode, rt_priority=args.rt_priority)
         print(json.dumps(result, indent=2, default=str))
         return 1 if result['fell'] else 0
 

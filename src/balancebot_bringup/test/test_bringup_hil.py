@@ -107,3 +107,12 @@ def test_corrupted_link_keeps_balancing(seed: int) -> None:
     # corrupted was published (decoder CRC).
     assert inj['corrupted_frames_tx'] - 2 <= link['dropped_seq'] <= (
         inj['corrupted_frames_tx'] + inj['garbage_bursts_tx'] + inj['delimiters_hit_tx'])
+
+
+def test_rt_priority_is_refused_outside_the_realtime_multi_process_run() -> None:
+    from balancebot_bringup.hil import HilError
+
+    with pytest.raises(HilError, match='rt_priority is for --mode realtime'):
+        run_hil('case1', 'lqr', mode='lockstep', rt_priority=10)
+    with pytest.raises(HilError, match='rt_priority is for --mode realtime'):
+        run_hil('case1', 'lqr', mode='realtime', runner='one', rt_priority=10)
