@@ -150,7 +150,7 @@ def one_run(kind: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
         inj.cleanup()
     b, link = res['board'], res['link']
     return {
-        'class': kind, 'seed': seed, 'fell': bool(res['fell']),
+        'class': kind, 'seed': seed, 'fell': bool(res['fell']), 'fall_k': b.get('fall_k'),
         'tilt_rmse_deg': res['tilt_rmse_deg']['mean'],
         'hold_entries': b['hold_entries'], 'hold_handbacks': b['hold_handbacks'],
         'hold_timeouts': b['hold_timeouts'], 'hold_periods': b['hold_periods'],

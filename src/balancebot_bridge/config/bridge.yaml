@@ -28,3 +28,9 @@ serial_bridge:
     no_load_speed_radps: 20.94
     pwm_dead_zone: 20
     back_emf_compensation: true
+    link_process: true            # the serial link in its own OS process (a DDS stall cannot stop it)
+    auto_arm: false               # the board starts disarmed: arm with ~/arm (tests/HIL only: true)
+    hold_after_s: 0.025           # board hold mode: engages after this long without a fresh command
+    hold_timeout_s: 1.5           # board: motors off after this long without a command
+    hold_handback_periods: 5      # board: blend back to the host's PWM over this many periods
+    hold_gains: [12.43, 1.05, 0.047]  # N*m/rad tilt, N*m/(rad/s) rate, N*m/(rad/s) wheel

@@ -371,7 +371,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         'hold_entries': board.hold_state.entries, 'hold_handbacks': board.hold_state.handbacks,
         'hold_timeouts': board.hold_state.timeouts, 'hold_periods': s.hold_ticks,
         'arms': s.arms, 'disarms': s.disarms, 'pwm_ignored_disarmed': s.pwm_ignored_disarmed,
-        'armed_at_end': int(board.armed),
+        'armed_at_end': int(board.armed), 'fall_k': board.fall_k,
         'episode_frame_rate_hz': board.k / (board.done_wall - board.release_wall),
         'injected': {'flipped_bytes': s.flipped_bytes, 'dropped_bytes': s.dropped_bytes,
                      'garbage_bytes': s.garbage_bytes,
