@@ -10,9 +10,11 @@ minimizes ``sum_k s_k^T Q s_k + R u_k^2`` on that model::
 with ``s_ref = [x_ref, 0, theta_ref, 0]``. The command is clipped to the scenario's torque limit
 (the actuator would clip it anyway; clipping here makes the commanded and applied torques agree).
 
-Default weights (Bryson-style, then checked on case1/case2 with noise and the impulse): state
-excursions of about 0.1 m, 0.5 m/s, 3 deg and 1 rad/s cost as much as 1 N*m of torque:
-``Q = diag(100, 4, 365, 1)``, ``R = 1``. See docs/estimation.md for the measured figures.
+Default weights: the output of the fair tuning procedure (``python -m balancebot_tuner.fair``,
+docs/tuning.md: the same MJaya search, objective, training set and budget as every other
+controller), read from ``data/fair_defaults.yaml`` (:func:`fair_defaults`), which records the
+command, budget, training set, date and commit that produced them. The hand-set weights used
+before (Bryson-style) were ``Q = diag(100, 4, 365, 1)``, ``R = 1``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,8 +31,32 @@ from numpy.typing import ArrayLike, NDArray
 
 from balancebot_control.interfaces import ControllerError, Observation, Reference
 
-DEFAULT_Q: tuple[float, float, float, float] = (100.0, 4.0, 365.0, 1.0)
-DEFAULT_R: float = 1.0
+FAIR_DEFAULTS_FILE = Path(__file__).resolve().parent / 'data' / 'fair_defaults.yaml'
+LQR_WEIGHT_NAMES = ('q_x', 'q_x_dot', 'q_theta', 'q_theta_dot', 'r')
+
+
+def fair_defaults(controller: str, path: Path | str = FAIR_DEFAULTS_FILE) -> dict[str, float]:
+    """Tuned values of ``controller`` in the fair-tuning defaults file (``controllers.<name>``).
+
+    Raises :class:`ControllerError` naming the file when it or the section is missing.
+    """
+    import yaml
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding='utf-8'))
+        values = data['controllers'][controller]['values']
+        return {str(k): float(v) for k, v in values.items()}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        msg = (f'{p}: no fair-tuned defaults for {controller!r} ({exc}); regenerate with '
+               'python -m balancebot_tuner.fair (docs/tuning.md)')
+        raise ControllerError(msg) from None
+
+
+_LQR = fair_defaults('lqr')
+DEFAULT_Q: tuple[float, float, float, float] = (
+    _LQR['q_x'], _LQR['q_x_dot'], _LQR['q_theta'], _LQR['q_theta_dot'])
+DEFAULT_R: float = _LQR['r']
 
 
 def dlqr(Ad: ArrayLike, Bd: ArrayLike, Q: ArrayLike,

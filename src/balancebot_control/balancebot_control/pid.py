@@ -15,8 +15,10 @@ positive. To return from ``x > 0`` the robot must first lean back, so the outer 
 negative tilt (the non-minimum-phase wheel response). Derivatives act on the measured rates (no
 derivative kick). Anti-windup: conditional integration (an integrator is frozen while its loop's
 output is saturated in the direction its error pushes) plus a hard clamp of each integral term.
-The defaults were tuned by hand on case1/case2 with noise and the impulse (docs/estimation.md);
-they are close to a cascade reading of the LQR gain.
+The default gains kp_theta, kd_theta, kp_x, kd_x are the output of the fair tuning procedure
+(``python -m balancebot_tuner.fair``, docs/tuning.md), read from ``data/fair_defaults.yaml``;
+the integral gains are not searched and stay 0. The hand-tuned gains used before were
+kp_theta 16, kd_theta 1.6, kp_x 0.35, kd_x 0.40.
 """
 
 from __future__ import annotations
@@ -27,14 +29,16 @@ from typing import Any
 import numpy as np
 
 from balancebot_control.interfaces import ControllerError, Observation, Reference
+from balancebot_control.lqr import fair_defaults
 
+_PID = fair_defaults('pid')
 DEFAULT_GAINS: dict[str, float] = {
-    'kp_theta': 16.0,       # N*m/rad
-    'ki_theta': 0.0,        # N*m/(rad*s)
-    'kd_theta': 1.6,        # N*m*s/rad
-    'kp_x': 0.35,           # rad/m
-    'ki_x': 0.0,            # rad/(m*s)
-    'kd_x': 0.40,           # rad*s/m
+    'kp_theta': _PID['kp_theta'],   # N*m/rad
+    'ki_theta': 0.0,                # N*m/(rad*s)
+    'kd_theta': _PID['kd_theta'],   # N*m*s/rad
+    'kp_x': _PID['kp_x'],           # rad/m
+    'ki_x': 0.0,                    # rad/(m*s)
+    'kd_x': _PID['kd_x'],           # rad*s/m
 }
 
 
