@@ -278,7 +278,9 @@ def test_serial_bridge_node_against_the_firmware_in_simavr(simavr: tuple[Path, P
     from std_srvs.srv import SetBool
 
     exe, elf = simavr
-    proc = subprocess.Popen([str(exe), str(elf), '8'], stdout=subprocess.PIPE,
+    # reset_wait_s 5: a pty has no DTR reset, the link waits for the firmware's periodic HELLO
+    # (every 0.5 s of simulated time, which lags the wall clock on a loaded host).
+    proc = subprocess.Popen([str(exe), str(elf), '12'], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     line = ''
     while not line.startswith('PTY'):
@@ -290,7 +292,7 @@ def test_serial_bridge_node_against_the_firmware_in_simavr(simavr: tuple[Path, P
     nodes = []
     try:
         bridge = SerialBridgeNode(context=context, parameter_overrides=[
-            Parameter('port', value=line.split()[1]), Parameter('reset_wait_s', value=1.0),
+            Parameter('port', value=line.split()[1]), Parameter('reset_wait_s', value=5.0),
             Parameter('link_timeout_s', value=1.0), Parameter('diagnostics_period_s', value=0.5),
             Parameter('command_timeout_s', value=1.0)])
         probe = Node('probe', context=context)
