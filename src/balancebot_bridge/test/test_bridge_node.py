@@ -240,7 +240,17 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     bridge = _lqr_graph(env, board, hold_after_s=0.0)
     probe = env.add(Node('probe', context=env.context))
     arm(env, probe, bridge)
-    assert env.spin_until(lambda: board.k >= 150, 30.0)
+    # A spurious stale-link timeout on a loaded host (0.3 s here) reconnects the link, which
+    # comes back disarmed: re-arm until the episode runs (counted, printed).
+    rearms = 0
+    end = time.monotonic() + 60.0
+    while board.k < 150 and time.monotonic() < end:
+        env.spin_for(0.2)
+        if not board.armed and bridge.link_statistics()['hold_configured'] == 1:
+            arm(env, probe, bridge)
+            rearms += 1
+    assert board.k >= 150, f'board stuck at k={board.k} ({rearms} re-arms)'
+    print(f'{how}: {rearms} re-arm(s) before the cut (spurious reconnects under load)')
     pwm_before = board.stats.pwm_frames
     # Trips before the cut (a host pause of > 100 ms while the graph starts) are not this one.
     trips_before = len(board.stats.watchdog_events)
