@@ -96,7 +96,7 @@ class LiveView:
         try:
             self.server = foxglove.start_server(
                 name=name, host=host, port=int(port), context=self.context,
-                server_listener=_Listener(self))
+                server_listener=_listener(self))
         except Exception as exc:
             msg = f'live view: cannot serve on {host}:{port}: {exc}'
             raise LiveViewError(msg) from None
@@ -188,12 +188,18 @@ class LiveView:
         self.server.stop()
 
 
-class _Listener:
-    """foxglove ServerListener: re-send latched topics to a client that subscribes."""
+def _listener(view: LiveView) -> Any:
+    """A foxglove ServerListener that re-sends latched topics to a client that subscribes.
 
-    def __init__(self, view: LiveView) -> None:
-        self._view = view
+    It subclasses ``foxglove.websocket.ServerListener`` (the server calls every callback of the
+    protocol, e.g. ``on_unsubscribe`` when a client leaves; the base class has them all).
+    """
+    from foxglove.websocket import ServerListener
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
-        del client
-        self._view.resend_latched(channel.topic)
+    class _Listener(ServerListener):
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            del client
+            view.resend_latched(channel.topic)
+
+    return _Listener()
+

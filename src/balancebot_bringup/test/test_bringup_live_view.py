@@ -224,7 +224,7 @@ def test_channels_schemas_and_messages_over_the_websocket():
         assert view.view.counts['/imu/data'] >= 3
 
 
-def test_latched_status_reaches_a_late_client_and_bad_setups_fail():
+def test_latched_status_reaches_a_late_client_and_bad_setups_fail(caplog):
     with ros_context() as (ctx, ex):
         probe = Probe(ctx)
         ex.add_node(probe.node)
@@ -250,6 +250,10 @@ def test_latched_status_reaches_a_late_client_and_bad_setups_fail():
                 assert json.loads(got.data) == {'state': 'running'}
             finally:
                 client.close()
+            # The client left: the server's unsubscribe callbacks ran without an error.
+            time.sleep(0.5)
+        failed = [r.getMessage() for r in caplog.records if 'Callback failed' in r.getMessage()]
+        assert failed == []
         with pytest.raises(ValueError, match='cannot read URDF'):
             LiveViewNode('live_view_bad', context=ctx, parameter_overrides=[
                 Parameter('port', value=0), Parameter('urdf_path', value='/nonexistent.urdf')])
