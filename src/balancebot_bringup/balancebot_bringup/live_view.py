@@ -4,6 +4,11 @@ No rclpy here (``live_view_node.py`` is the thin ROS adapter). A :class:`LiveVie
 ``foxglove-sdk`` WebSocket server (protocol subprotocol ``foxglove.websocket.v1``) on its own
 ``foxglove.Context``, bound to ``host`` (127.0.0.1 by default) and ``port`` (0: a free port), and:
 
+* advertises the channels of the topics of known type (:data:`KNOWN_TYPES`) at start, before
+  any client connects: foxglove-sdk 0.30.3 refuses ("attempted to subscribe to unknown
+  channel") or silently never serves some subscriptions to channels created while a client is
+  connected (measured: 1 to 5 of 6 channels added 0-50 ms apart), so only topics of other types
+  are added when they appear;
 * forwards ROS topics unchanged: each topic is a channel named by its absolute ROS name
   (``/imu/data``), message encoding ``cdr`` (the serialized ROS 2 message as rclpy delivers it),
   schema name the ROS type (``sensor_msgs/msg/Imu``), schema encoding ``ros2msg``, schema data the
@@ -30,6 +35,17 @@ from typing import Any
 DEFAULT_TOPICS = ('imu/data', 'imu/data_raw', 'joint_states', 'wheel_torque_cmd', 'u_theta',
                   'u_x', 'odom', 'plant/ground_truth', 'plant/applied_torque',
                   'plant/episode_status', 'robot_description', '/diagnostics')
+#: Types of the default topics: their channels are advertised at start, before any client.
+KNOWN_TYPES = {
+    'imu/data': 'sensor_msgs/msg/Imu', 'imu/data_raw': 'sensor_msgs/msg/Imu',
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'wheel_torque_cmd': 'geometry_msgs/msg/WrenchStamped',
+    'u_theta': 'geometry_msgs/msg/WrenchStamped', 'u_x': 'geometry_msgs/msg/WrenchStamped',
+    'plant/applied_torque': 'geometry_msgs/msg/WrenchStamped',
+    'odom': 'nav_msgs/msg/Odometry', 'plant/ground_truth': 'nav_msgs/msg/Odometry',
+    'plant/episode_status': 'std_msgs/msg/String', 'robot_description': 'std_msgs/msg/String',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+}
 #: Topics whose last message goes to late subscribers (ROS transient local).
 LATCHED_TOPICS = ('robot_description', 'plant/episode_status')
 TF_TOPIC = '/tf'

@@ -6,7 +6,9 @@ WebSocket"). Every ``discovery_period_s`` the node looks up the graph's topics a
 ones listed in ``topics`` that exist (a missing one, e.g. ``plant/ground_truth`` on the real robot,
 is picked up if it appears later) with their advertised type, raw (serialized CDR, forwarded as
 is): sensor-data QoS (best effort: matches every publisher), transient local for
-``latched_topics``. The URDF is served on ``/robot_description`` from the start (the file of
+``latched_topics``. The channels of the default topics are advertised at start (their types
+are known; foxglove-sdk mishandles channels created while a client is connected, live_view.py).
+The URDF is served on ``/robot_description`` from the start (the file of
 ``urdf_path``, the installed one by default); a ``robot_description`` topic in the graph replaces
 it. ``joint_states`` and ``odom`` also feed the ``/tf`` channel (URDF joints and ``odom ->
 base_link``) and, with ``imu/data`` and ``wheel_torque_cmd``, the ``/live_view/state`` channel.
@@ -33,7 +35,13 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
 
-from balancebot_bringup.live_view import DEFAULT_TOPICS, LATCHED_TOPICS, LiveView, LiveViewError
+from balancebot_bringup.live_view import (
+    DEFAULT_TOPICS,
+    KNOWN_TYPES,
+    LATCHED_TOPICS,
+    LiveView,
+    LiveViewError,
+)
 
 DEG = 57.29577951308232
 
@@ -83,6 +91,13 @@ class LiveViewNode(Node):
                                  urdf=urdf)
         except LiveViewError as exc:
             raise ValueError(str(exc)) from None
+        # Channels of known type now, before any client connects (see live_view.py).
+        self._types: dict[str, str] = {}
+        for topic, name in self._wanted.items():
+            typename = KNOWN_TYPES.get(name)
+            if typename is not None:
+                self.view.add_topic(topic, typename, latched=topic in self._latched)
+                self._types[topic] = typename
         description = self.resolve_topic_name('robot_description')
         self.view.add_topic(description, 'std_msgs/msg/String', latched=True)
         self.view.log(description, serialize_message(String(data=urdf)))
@@ -100,6 +115,10 @@ class LiveViewNode(Node):
                 continue
             typename = types[0]
             try:
+                expected = self._types.get(topic)
+                if expected is not None and expected != typename:
+                    msg = f'type {typename} in the graph, the channel carries {expected}'
+                    raise LiveViewError(msg)
                 cls = message_class(typename)
                 self.view.add_topic(topic, typename, latched=topic in self._latched)
             except (LiveViewError, ImportError, AttributeError, ValueError) as exc:

@@ -263,6 +263,42 @@ def test_latched_status_reaches_a_late_client_and_bad_setups_fail(caplog):
                 Parameter('port', value=view.view.port)])
 
 
+def test_a_client_connected_before_the_graph_gets_every_topic():
+    """A client connected before the topics exist receives them (channels advertised at start).
+
+    Channels added while a client is connected were refused or never served by foxglove-sdk
+    0.30.3 (seen in a demo run).
+    """
+    with ros_context() as (ctx, ex):
+        view = LiveViewNode(context=ctx, parameter_overrides=[
+            Parameter('port', value=0), Parameter('discovery_period_s', value=0.05)])
+        ex.add_node(view)
+        probe = Probe(ctx)
+        ex.add_node(probe.node)
+        with Spinner(ex):
+            client = Client(view.view.port)
+            try:
+                assert client.pump(lambda: {'/imu/data', '/imu/data_raw', '/joint_states',
+                                            '/odom'} <= set(client.channels))
+                client.subscribe(sorted(client.channels))
+                pubs = [probe.publisher(Imu, 'imu/data'), probe.publisher(Imu, 'imu/data_raw')]
+                joints = probe.publisher(JointState, 'joint_states')
+                assert client.pump(lambda: {'/imu/data', '/imu/data_raw',
+                                            '/joint_states'} <= set(view._subs), timeout_s=10)
+                time.sleep(0.3)
+                for k in range(5):
+                    for pub in pubs:
+                        pub.publish(_imu(k * 10_000_000, 0.01 * k, 0.0))
+                    joints.publish(_joints(k * 10_000_000, 0.1 * k))
+                    time.sleep(0.02)
+                topics = ('/imu/data', '/imu/data_raw', '/joint_states')
+                assert client.pump(lambda: all(len(client.messages.get(t, [])) >= 5
+                                               for t in topics)), {
+                    t: len(v) for t, v in client.messages.items()}
+            finally:
+                client.close()
+
+
 def test_live_view_core_imports_without_rclpy():
     import subprocess
     import sys
