@@ -172,3 +172,22 @@ def test_core_imports_without_rclpy():
     code = ("import sys; sys.modules['rclpy'] = None; "
             "import balancebot_control.wheel_estimator, balancebot_control.estimation")
     subprocess.run([sys.executable, '-c', code], check=True)
+
+
+def test_batched_episodes_without_encoders_equal_the_scalar_runner():
+    """run_batch (BatchSample.torque_cmd_nm -> BatchStateEstimator) == run_episode per row."""
+    from balancebot_tuner.batch_episode import EpisodeJob, run_batch
+    from balancebot_tuner.episode import run_episode
+
+    short = {'duration_s': 3.0, 'sensors.encoders': False}
+    jobs = [EpisodeJob(load_scenario('case1', short), 'lqr', seed=11),
+            EpisodeJob(load_scenario('case2', {**short, 'actuator.command_delay_steps': 1}),
+                       'pid', seed=12),
+            EpisodeJob(load_scenario('experiment', short), 'lqr', seed=13),
+            EpisodeJob(load_scenario('case1', {'duration_s': 3.0}), 'lqr', seed=14)]
+    for job, traj in zip(jobs, run_batch(jobs), strict=True):
+        ref = run_episode(job.scenario, job.controller, seed=job.seed)
+        assert traj.fallen == ref.fallen
+        np.testing.assert_allclose(traj.torque_cmd_nm, ref.torque_cmd_nm, rtol=0, atol=TOL)
+        np.testing.assert_allclose(traj.state, ref.state, rtol=0, atol=TOL)
+        np.testing.assert_allclose(traj.estimate, ref.estimate, rtol=0, atol=TOL)
