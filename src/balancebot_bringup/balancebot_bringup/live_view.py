@@ -1,13 +1,15 @@
 """Live view core: the graph's topics, the URDF and the transforms over the Foxglove WebSocket.
 
 No rclpy here (``live_view_node.py`` is the thin ROS adapter). A :class:`LiveView` owns one
-``foxglove-sdk`` WebSocket server (protocol subprotocol ``foxglove.websocket.v1``) on its own
-``foxglove.Context``, bound to ``host`` (127.0.0.1 by default) and ``port`` (0: a free port), and:
+``foxglove-sdk`` WebSocket server (subprotocol ``foxglove.sdk.v1``, the renamed
+``foxglove.websocket.v1``; the old name is refused) on its own ``foxglove.Context``, bound to
+``host`` (127.0.0.1 by default) and ``port`` (0: a free port), and:
 
-* advertises the channels of the topics of known type (:data:`KNOWN_TYPES`) at start, before
-  any client connects: foxglove-sdk 0.30.3 refuses ("attempted to subscribe to unknown
-  channel") or silently never serves some subscriptions to channels created while a client is
-  connected (measured: 1 to 5 of 6 channels added 0-50 ms apart), so only topics of other types
+* creates the channels of the topics of known type (:data:`KNOWN_TYPES`) before its server
+  starts, so that no client can be connected while they appear: foxglove-sdk 0.30.3 refuses
+  ("attempted to subscribe to unknown channel") or silently never serves some subscriptions to
+  channels created while a client is connected (measured: 1 to 5 of 6 channels added 0-50 ms
+  apart, the client subscribing at each advertisement), so only topics of other types
   are added when they appear;
 * forwards ROS topics unchanged: each topic is a channel named by its absolute ROS name
   (``/imu/data``), message encoding ``cdr`` (the serialized ROS 2 message as rclpy delivers it),
@@ -94,7 +96,9 @@ class LiveView:
     """One Foxglove WebSocket server and its channels (see module docstring)."""
 
     def __init__(self, *, host: str = '127.0.0.1', port: int = 8765, urdf: str = '',
+                 topics: Iterable[tuple[str, str, bool]] = (),
                  name: str = 'balancebot live view') -> None:
+        """Create the channels (``topics``: (absolute topic, ROS type, latched)), then serve."""
         import foxglove
         from balancebot_description.urdf_model import parse_joints
         from foxglove.channels import FrameTransformsChannel
@@ -109,6 +113,9 @@ class LiveView:
         self.state: dict[str, float] = {}
         self._tf = FrameTransformsChannel(TF_TOPIC, context=self.context)
         self._state = foxglove.Channel(STATE_TOPIC, schema=STATE_SCHEMA, context=self.context)
+        # Every channel known now exists before the server accepts a client (module doc).
+        for topic, typename, latched in topics:
+            self.add_topic(topic, typename, latched=latched)
         try:
             self.server = foxglove.start_server(
                 name=name, host=host, port=int(port), context=self.context,

@@ -86,20 +86,18 @@ class LiveViewNode(Node):
         self._names = {self.resolve_topic_name(t): t for t in
                        ('imu/data', 'joint_states', 'odom', 'wheel_torque_cmd')}
         host = str(self.get_parameter('host').value)
+        # Channels of known type are created before the server starts (see live_view.py).
+        description = self.resolve_topic_name('robot_description')
+        self._types = {topic: KNOWN_TYPES[name] for topic, name in self._wanted.items()
+                       if name in KNOWN_TYPES}
+        self._types[description] = 'std_msgs/msg/String'
         try:
             self.view = LiveView(host=host, port=int(self.get_parameter('port').value),
-                                 urdf=urdf)
+                                 urdf=urdf, topics=[(t, ty, t in self._latched or
+                                                     t == description)
+                                                    for t, ty in self._types.items()])
         except LiveViewError as exc:
             raise ValueError(str(exc)) from None
-        # Channels of known type now, before any client connects (see live_view.py).
-        self._types: dict[str, str] = {}
-        for topic, name in self._wanted.items():
-            typename = KNOWN_TYPES.get(name)
-            if typename is not None:
-                self.view.add_topic(topic, typename, latched=topic in self._latched)
-                self._types[topic] = typename
-        description = self.resolve_topic_name('robot_description')
-        self.view.add_topic(description, 'std_msgs/msg/String', latched=True)
         self.view.log(description, serialize_message(String(data=urdf)))
         self._subs: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}
