@@ -2,12 +2,14 @@
 
 ``describe`` adds description_publisher + odometry, ``live_view`` also the live_view node; the
 launch arguments parse to the same settings; a lockstep episode with all of them gives the very
-same commands as without them, and the estimated odometry follows the plant's true x.
+same commands as without them, and the estimated x differs from the plant's true x by exactly
+r times the tilt-estimate error plus less than one encoder count.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pytest
 from balancebot_bringup.graph import (
@@ -86,7 +88,7 @@ def test_demo_live_view_arguments():
 
 def _episode(config):
     """One one-process lockstep episode: (stamp, torque) commands, odom, true x per stamp."""
-    from balancebot_sim.plant_node import TRUTH_QOS
+    from balancebot_sim.plant_node import TRUTH_QOS, odometry_state
 
     with ros_context() as (ctx, ex):
         probe = Probe(ctx)
@@ -105,7 +107,7 @@ def _episode(config):
             runner.stop()
         return ([(stamp_ns(m.header), m.wrench.torque.y) for m in cmds],
                 {stamp_ns(m.header): m for m in odom},
-                {stamp_ns(m.header): m.pose.pose.position.x for m in truth},
+                {stamp_ns(m.header): odometry_state(m) for m in truth},
                 monitor.status)
 
 
@@ -120,7 +122,11 @@ def test_watching_leaves_the_lockstep_episode_unchanged_and_odom_follows_the_tru
     assert cmds == plain_cmds                 # bit for bit: the watchers only listen
     assert set(odom) == set(truth)            # one estimate per sample
     assert len(cmds) == len(truth) == 201     # samples 0 .. 200 of the 2 s episode
-    # Estimated vs true x: the odometry error is r * (tilt error) + encoder quantization;
-    # 5 deg of tilt error would be 3.5 mm.
-    worst = max(abs(odom[k].pose.pose.position.x - truth[k]) for k in truth)
-    assert worst < 0.0035
+    # Estimated vs true x: x_est = r (phi_rel + theta_est) with phi_rel = x / r - theta rounded
+    # down to an encoder count (floor), so x_est - x = r (theta_est - theta) - r (0 .. 1 count).
+    r, count = 0.04, 2.0 * math.pi / 2200
+    for k, (x, _, theta, _) in truth.items():
+        o = odom[k].pose.pose.orientation
+        theta_est = 2.0 * math.atan2(o.y, o.w)
+        residual = odom[k].pose.pose.position.x - x - r * (theta_est - theta)
+        assert -r * count - 1e-12 <= residual <= 1e-12, (k, residual)
