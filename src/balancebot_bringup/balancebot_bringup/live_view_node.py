@@ -11,7 +11,8 @@ are known; foxglove-sdk mishandles channels created while a client is connected,
 The URDF is served on ``/robot_description`` from the start (the file of
 ``urdf_path``, the installed one by default); a ``robot_description`` topic in the graph replaces
 it. ``joint_states`` and ``odom`` also feed the ``/tf`` channel (URDF joints and ``odom ->
-base_link``) and, with ``imu/data`` and ``wheel_torque_cmd``, the ``/live_view/state`` channel.
+base_link``) and, with ``imu/data`` and ``wheel_torque_cmd``, the ``/live_view/state`` channel,
+at ``derived_rate_hz`` from the newest message of each (forwarding itself does not decode).
 Nothing is published into the ROS graph.
 """
 
@@ -74,6 +75,10 @@ class LiveViewNode(Node):
                         'takes the installed balancebot_description URDF.', read_only=True))
         self.declare_parameter('discovery_period_s', 1.0, float_descriptor(
             'How often the graph is searched for the listed topics, s.', 0.05, 60.0))
+        self.declare_parameter('derived_rate_hz', 30.0, float_descriptor(
+            'Rate of /tf and /live_view/state, Hz: the newest joint_states, odom, imu/data and '
+            'wheel_torque_cmd are decoded at this rate, not per message (CPU left to the '
+            'control loop).', 1.0, 1000.0))
         try:
             urdf = read_urdf(str(self.get_parameter('urdf_path').value) or None)
         except UrdfError as exc:
@@ -104,6 +109,9 @@ class LiveViewNode(Node):
         self._discover()
         period = float(self.get_parameter('discovery_period_s').value)
         self._timer = self.create_timer(period, self._discover)
+        self._latest: dict[str, tuple[Any, bytes]] = {}
+        self._derived_timer = self.create_timer(
+            1.0 / float(self.get_parameter('derived_rate_hz').value), self._on_derived)
         self.get_logger().info(f'live view on ws://{host}:{self.view.port} (Foxglove: Open '
                                'connection -> Foxglove WebSocket)')
 
@@ -130,15 +138,19 @@ class LiveViewNode(Node):
 
     def _on_raw(self, topic: str, cls: Any, data: bytes) -> None:
         role = self._names.get(topic)
-        stamp = None
-        try:
-            if role is not None:
+        if role is not None:
+            self._latest[role] = (cls, data)   # decoded by _on_derived
+        self.view.log(topic, data)
+
+    def _on_derived(self) -> None:
+        latest, self._latest = self._latest, {}
+        for role, (cls, data) in latest.items():
+            try:
                 msg = deserialize_message(data, cls)
-                stamp = stamp_key(msg.header)
-                self._derive(role, msg, stamp)
-        except Exception as exc:   # a callback never throws: warn and forward anyway
-            self.get_logger().warning(f'live view: {topic}: {exc}', throttle_duration_sec=5.0)
-        self.view.log(topic, data, stamp)
+                self._derive(role, msg, stamp_key(msg.header))
+            except Exception as exc:   # a callback never throws: warn and go on
+                self.get_logger().warning(f'live view: {role}: {exc}',
+                                          throttle_duration_sec=5.0)
 
     def _derive(self, role: str, msg: Any, stamp: int) -> None:
         if role == 'joint_states':

@@ -214,7 +214,7 @@ def test_channels_schemas_and_messages_over_the_websocket():
                 assert any(s.get('theta_deg') == pytest.approx(6.0) for s in state)
                 assert any(s.get('speed_mps') == pytest.approx(0.2) for s in state)
                 # Transforms: protobuf FrameTransforms with the URDF's links and odom.
-                assert client.pump(lambda: len(client.messages.get('/tf', [])) >= 6)
+                assert client.pump(lambda: len(client.messages.get('/tf', [])) >= 2)
                 blob = b''.join(client.messages['/tf'])
                 for frame in (b'base_link', b'left_wheel_link', b'right_wheel_link',
                               b'imu_link', b'body_link', b'odom'):
