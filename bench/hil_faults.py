@@ -9,7 +9,9 @@ impulse at 2 s has settled):
 * ``none``              : no fault (the reference for the same machine load);
 * ``subscriber``        : a new process subscribes to ``imu/data_raw`` and ``joint_states``
                           (what ``ros2 bag record`` / ``ros2 topic echo`` do) and stays;
-* ``fusion_stall_0.4`` / ``fusion_stall_1.0`` : SIGSTOP of the fusion process for 0.4 / 1.0 s;
+* ``fusion_stall_0.4`` / ``fusion_stall_1.0`` : SIGSTOP of the fusion process for 0.4 / 1.0 s
+                          (``classical`` with ``--controller lqr|pid``: the node that publishes
+                          ``wheel_torque_cmd``);
 * ``bridge_stall_0.3``  : SIGSTOP of the serial_bridge node process for 0.3 s (its link runs in
                           its own process, which is not stopped: item 2 of issue 11);
 * ``usb_cut_0.5``       : the board's port disappears for 0.5 s (unplug/replug). The bridge
@@ -93,7 +95,10 @@ class Injector:
                     stdout=subprocess.PIPE, text=True))
                 self.state = 'done'
             elif self.kind.startswith(('fusion_stall', 'bridge_stall')):
-                name = 'fusion' if self.kind.startswith('fusion') else 'serial_bridge'
+                # fusion publishes wheel_torque_cmd; the LQR/PID graph has the classical node
+                name = ('serial_bridge' if self.kind.startswith('bridge')
+                        else 'fusion' if 'fusion' in ctx.graph.procs else 'classical')
+                notes['stopped_node'] = name
                 self.stopped_pid = ctx.graph.procs[name].pid
                 os.kill(self.stopped_pid, signal.SIGSTOP)
                 self.state = 'stopped'
