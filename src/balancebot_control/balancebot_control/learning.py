@@ -33,7 +33,13 @@ from numpy.typing import ArrayLike, NDArray
 from balancebot_control.fcmac import FCMAC
 from balancebot_control.fusion import TorqueFusion
 from balancebot_control.interfaces import ControllerError, Observation, Reference
-from balancebot_control.normalization import TILT_RANGES, WHEEL_RANGES, Normalizer
+from balancebot_control.normalization import (
+    PAPER_TILT_RANGES,
+    PAPER_WHEEL_RANGES,
+    TILT_RANGES,
+    WHEEL_RANGES,
+    Normalizer,
+)
 from balancebot_control.sdfs import SDFS, Learner
 from balancebot_control.t1fnn import T1FNN
 
@@ -55,8 +61,16 @@ ALPHA = 0.7
 PRIOR_SIGMA_FLOOR = 0.15
 W_INIT_EPSILON = 1e-3
 #: Composite-error weights lambda (s) of the working variant, tilt and wheel: 0 = the paper's
-#: ``e = y_ref - y`` (measured: lambda = 0.1/1.0 s changed little; docs/dflc.md).
-DFLC_ERROR_RATE_WEIGHT = {'tilt': 0.0, 'wheel': 0.0}
+#: ``e = y_ref - y``. Tilt 0.3 s: the adaptation then drives the sliding variable
+#: ``theta_ref - theta - 0.3 theta_dot`` to zero, not the tilt alone (with lambda = 0 the large
+#: tilt error of a 30 deg start reshapes the surface within 0.2 s and the robot falls;
+#: docs/paper-deviations.md).
+DFLC_ERROR_RATE_WEIGHT = {'tilt': 0.3, 'wheel': 0.0}
+#: LQR weights of the prior of the working variants (x, x_dot, theta, theta_dot) and R: chosen
+#: for the DFLC on training seeds (docs/dflc.md "Prior"), independent of the ``lqr`` baseline's
+#: defaults so that re-tuning that baseline does not move the fuzzy controllers.
+PRIOR_Q: tuple[float, float, float, float] = (3.0, 30.0, 1000.0, 3.0)
+PRIOR_R = 1.0
 #: Position loop through the tilt reference (eq 18's time-varying ``theta_ref,k``; docs/dflc.md
 #: "Position loop"): ``theta_ref = theta_ref0 - clip(k_x (x - x_ref) + k_v x_dot, +-max)``.
 LEAN_K_X = 0.12                    # rad per m of position error
@@ -370,9 +384,8 @@ def fit_prior(branch: FuzzyBranch, target: Any, n_samples: int = 300,
 @functools.lru_cache(maxsize=64)
 def _cached_lqr_prior(learner: str, branch: str, gain_row: tuple[float, ...], *, alpha: float,
                       u_max: float, output_gain: float) -> dict[str, NDArray[np.float64]]:
-    ranges = TILT_RANGES if branch == 'tilt' else WHEEL_RANGES
-    fb = FuzzyBranch(branch, ranges, learner=learner, u_max=u_max, output_gain=output_gain,
-                     w_init_epsilon=0.0)
+    fb = FuzzyBranch(branch, branch_ranges(branch, learner), learner=learner, u_max=u_max,
+                     output_gain=output_gain, w_init_epsilon=0.0)
     k = np.asarray(gain_row)
     share = alpha if branch == 'tilt' else 1.0 - alpha
     cols = (2, 3) if branch == 'tilt' else (0, 1)
@@ -384,19 +397,21 @@ def _cached_lqr_prior(learner: str, branch: str, gain_row: tuple[float, ...], *,
 
 def fit_lqr_prior(learner: str, branch: str, scenario: Any, *, alpha: float = ALPHA,
                   u_max: float | None = None, output_gain: float = 1.0,
+                  q: Sequence[float] = PRIOR_Q, r: float = PRIOR_R,
                   ) -> dict[str, NDArray[np.float64]]:
     """Prior of the working variants: the LQR surface of ``scenario`` projected on the basis.
 
     The branch's share of ``u = -K s`` (tilt: ``-(K_theta theta + K_theta_dot theta_dot)/alpha``;
     wheel: ``-(K_x x + K_x_dot x_dot)/(1 - alpha)``), saturated at ``u_max``, fitted with
-    :func:`fit_prior`. ``K`` is :func:`balancebot_control.lqr.design_lqr` with its defaults.
+    :func:`fit_prior`. ``K`` is :func:`balancebot_control.lqr.design_lqr` with the weights
+    ``q`` (x, x_dot, theta, theta_dot) and ``r`` (default :data:`PRIOR_Q`, :data:`PRIOR_R`).
     """
     from balancebot_control.lqr import design_lqr
 
     if branch not in BRANCHES:
         msg = f'branch must be one of {BRANCHES}, got {branch!r}'
         raise LearningError(msg)
-    k = tuple(float(v) for v in design_lqr(scenario))
+    k = tuple(float(v) for v in design_lqr(scenario, q, r))
     if u_max is None:
         u_max = _branch_u_max(branch, scenario, alpha)
     prior = _cached_lqr_prior(learner, branch, k, alpha=float(alpha), u_max=float(u_max),
@@ -409,24 +424,36 @@ def _torque_limit(scenario: Any) -> float:
 
 
 def _branch_u_max(branch: str, scenario: Any, alpha: float) -> float:
-    """Branch saturation: the actuator limit for both branches (Section 3.6, Step 3).
+    """Branch saturation of the working variants: the actuator limit over the branch's share.
 
-    Measured (docs/dflc.md): ``limit / alpha`` for the tilt branch changes little; a wheel
-    saturation of ``limit / (1 - alpha)`` lets the wheel share cancel the tilt branch and the
-    robot falls in 20/20 episodes of each case. ``branch`` and ``alpha`` are kept so that the
-    choice stays explicit at the call sites.
+    Tilt ``limit / alpha``, wheel ``limit / (1 - alpha)``: each share of the fusion (eq 4) can
+    then reach the actuator limit, and the fused prior is the LQR law clipped at the limit
+    (``alpha u_theta + (1 - alpha) u_x = -K s``) wherever the inputs lie inside the
+    normalization box. With the limit on both branches (the paper's Step 3) the wheel share
+    stopped at 0.6 N*m, i.e. the speed feedback of the prior saturated at 0.19 m/s (measured
+    in docs/paper-deviations.md). ``dflc-literal`` keeps the actuator limit.
     """
-    del branch, alpha
-    return _torque_limit(scenario)
+    share = alpha if branch == 'tilt' else 1.0 - alpha
+    limit = _torque_limit(scenario)
+    return limit / share if share > 0.0 else limit
+
+
+def branch_ranges(branch: str, learner: str) -> tuple[tuple[float, float], ...]:
+    """Normalization ranges (eq 5) of a branch: the paper's for ``dflc-literal``, else working."""
+    if learner == 'dflc-literal':
+        return PAPER_TILT_RANGES if branch == 'tilt' else PAPER_WHEEL_RANGES
+    return TILT_RANGES if branch == 'tilt' else WHEEL_RANGES
 
 
 def branch_options(branch: str, learner: str, scenario: Any = None,
-                   alpha: float = ALPHA) -> dict[str, Any]:
+                   alpha: float = ALPHA, *, prior_q: Sequence[float] = PRIOR_Q,
+                   prior_r: float = PRIOR_R) -> dict[str, Any]:
     """Documented constructor options of ``FuzzyBranch`` for a branch/learner (docs/dflc.md).
 
     ``dflc-literal``: paper only (G = 1, ``u_max`` = actuator limit, ``w(0) ~ U(+-1e-3)``,
-    ``lambda = 0``, no prior, Table 1 upper-bound learning rates). ``dflc``, ``t1fnn``, ``fcmac``:
-    LQR prior, branch saturation at the actuator limit, the paper's error
+    ``lambda = 0``, no prior, Table 1 upper-bound learning rates, the paper's ranges).
+    ``dflc``, ``t1fnn``, ``fcmac``: LQR prior (weights ``prior_q``, ``prior_r``), branch
+    saturation at the limit over the branch's share, the working ranges, the composite error
     (``lambda`` = :data:`DFLC_ERROR_RATE_WEIGHT`), learning rates of data/default_eta.yaml.
     """
     if branch not in BRANCHES:
@@ -435,8 +462,8 @@ def branch_options(branch: str, learner: str, scenario: Any = None,
     if learner not in LEARNERS:
         msg = f'unknown learner {learner!r}; choose one of {", ".join(LEARNERS)}'
         raise LearningError(msg)
-    ranges = TILT_RANGES if branch == 'tilt' else WHEEL_RANGES
-    opts: dict[str, Any] = {'name': branch, 'ranges': ranges, 'learner': learner}
+    opts: dict[str, Any] = {'name': branch, 'ranges': branch_ranges(branch, learner),
+                            'learner': learner}
     if learner == 'dflc-literal':
         opts.update(u_max=_torque_limit(scenario), output_gain=1.0, error_rate_weight=0.0,
                     **literal_eta())
@@ -445,7 +472,8 @@ def branch_options(branch: str, learner: str, scenario: Any = None,
     opts.update(u_max=u_max, error_rate_weight=DFLC_ERROR_RATE_WEIGHT[branch],
                 **load_eta(DEFAULT_ETA_FILE, branch))
     if scenario is not None:
-        opts['prior'] = fit_lqr_prior(learner, branch, scenario, alpha=alpha, u_max=u_max)
+        opts['prior'] = fit_lqr_prior(learner, branch, scenario, alpha=alpha, u_max=u_max,
+                                      q=prior_q, r=prior_r)
     return opts
 
 
@@ -563,9 +591,21 @@ class FuzzyController:
 
 
 _CONTROLLER_OPTIONS = ('eta_w', 'eta_c', 'eta_sigma', 'alpha', 'error_rate_weight',
-                       'error_rate_weight_tilt', 'error_rate_weight_wheel', 'prior', 'seed',
+                       'error_rate_weight_tilt', 'error_rate_weight_wheel', 'prior', 'prior_q',
+                       'prior_r', 'seed',
                        'adapt', 'eta_file', 'position_loop', 'lean_k_x', 'lean_k_v',
                        'lean_max_deg', 'wheel_antecedents')
+
+
+def _prior_weights(value: Any) -> tuple[float, float, float, float]:
+    try:
+        q = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        q = ()
+    if len(q) != 4 or not all(math.isfinite(v) and v >= 0.0 for v in q):
+        msg = f'prior_q must be 4 finite weights >= 0 (x, x_dot, theta, theta_dot), got {value!r}'
+        raise LearningError(msg)
+    return q  # type: ignore[return-value]
 
 
 def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any,
@@ -574,7 +614,8 @@ def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any
 
     Options: ``eta_w, eta_c, eta_sigma`` (both branches, as in the paper), ``alpha``,
     ``error_rate_weight`` (both) or ``error_rate_weight_tilt``/``_wheel``, ``prior`` (bool; no LQR
-    prior if False), ``seed``, ``adapt`` (bool), ``eta_file`` (ROS parameters YAML of etas),
+    prior if False), ``prior_q`` (4 LQR weights of the prior), ``prior_r``, ``seed``,
+    ``adapt`` (bool), ``eta_file`` (ROS parameters YAML of etas),
     ``position_loop`` (bool; default :data:`DFLC_POSITION_LOOP`, always False for
     ``dflc-literal``): the tilt branch tracks :class:`LeanReference` (``lean_k_x`` rad/m,
     ``lean_k_v`` rad/(m/s), ``lean_max_deg``) and ``wheel_antecedents`` (bool, default
@@ -588,6 +629,8 @@ def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any
         raise LearningError(msg)
     alpha = _finite('alpha', options.get('alpha', ALPHA))
     use_prior = bool(options.get('prior', True))
+    prior_q = _prior_weights(options.get('prior_q', PRIOR_Q))
+    prior_r = _finite('prior_r', options.get('prior_r', PRIOR_R), positive=True)
     position_loop = bool(options.get('position_loop',
                                      DFLC_POSITION_LOOP and learner != 'dflc-literal'))
     wheel_antecedents = bool(options.get('wheel_antecedents', not position_loop))
@@ -599,7 +642,8 @@ def make_fuzzy_controller(name: str, learner: str, scenario: Any, **options: Any
                                  'lean_max_deg', math.degrees(LEAN_MAX_RAD)), positive=True)))
     branches = {}
     for branch in BRANCHES:
-        opts = branch_options(branch, learner, scenario if use_prior else None, alpha)
+        opts = branch_options(branch, learner, scenario if use_prior else None, alpha,
+                              prior_q=prior_q, prior_r=prior_r)
         if not use_prior and learner != 'dflc-literal':
             opts['u_max'] = _branch_u_max(branch, scenario, alpha)
         if 'eta_file' in options:

@@ -2,7 +2,13 @@
 
 Each raw input ``i`` (SI units) is mapped onto ``[0, 1]`` with its range ``[i_min, i_max]`` and
 clipped: ``z = clip((i - i_min) / (i_max - i_min), 0, 1)``. The paper's ranges (Section 4):
-theta +-20 deg, theta_dot +-150 deg/s, x +-0.20 m, x_dot +-0.60 m/s; here in rad, rad/s, m, m/s.
+theta +-20 deg, theta_dot +-150 deg/s, x +-0.20 m, x_dot +-0.60 m/s; here in rad, rad/s, m, m/s
+(:data:`PAPER_TILT_RANGES`, :data:`PAPER_WHEEL_RANGES`; ``dflc-literal`` uses them).
+
+The working variants (``dflc``, ``mjaya-dflc``, ``t1fnn``, ``fcmac``) use :data:`TILT_RANGES`
+with theta_dot +-400 deg/s (docs/paper-deviations.md): a robot falling back from 30 deg passes
+150 deg/s, and a clipped rate input removes the damping of the prior exactly then (measured:
+overshoot to -32 deg and a fall from 30 deg; +-400 deg/s recovers from 40 deg).
 """
 
 from __future__ import annotations
@@ -13,14 +19,21 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-TILT_RANGES: tuple[tuple[float, float], ...] = (
+PAPER_TILT_RANGES: tuple[tuple[float, float], ...] = (
     (-math.radians(20.0), math.radians(20.0)),      # theta, rad
     (-math.radians(150.0), math.radians(150.0)),    # theta_dot, rad/s
 )
-WHEEL_RANGES: tuple[tuple[float, float], ...] = (
+PAPER_WHEEL_RANGES: tuple[tuple[float, float], ...] = (
     (-0.20, 0.20),                                  # x, m
     (-0.60, 0.60),                                  # x_dot, m/s
 )
+#: Working tilt ranges: theta +-20 deg (the paper), theta_dot +-400 deg/s (gyro range 500 deg/s).
+TILT_RANGES: tuple[tuple[float, float], ...] = (
+    (-math.radians(20.0), math.radians(20.0)),      # theta, rad
+    (-math.radians(400.0), math.radians(400.0)),    # theta_dot, rad/s
+)
+#: Working wheel ranges: the paper's.
+WHEEL_RANGES: tuple[tuple[float, float], ...] = PAPER_WHEEL_RANGES
 
 
 class NormalizationError(ValueError):

@@ -93,9 +93,10 @@ def test_literal_variant_is_paper_config(case1):
 
 @pytest.mark.parametrize('learner', ['dflc', 't1fnn', 'fcmac'])
 def test_prior_matches_lqr_slope_at_upright(learner, case1):
+    from balancebot_control.learning import PRIOR_Q, PRIOR_R
     from balancebot_control.lqr import design_lqr
 
-    k = design_lqr(case1)
+    k = design_lqr(case1, PRIOR_Q, PRIOR_R)
     br = FuzzyBranch(**branch_options('tilt', learner, case1), w_init_epsilon=0.0)
     h = 1e-4
     slope = (br.output((h, 0.0)) - br.output((-h, 0.0))) / (2 * h)

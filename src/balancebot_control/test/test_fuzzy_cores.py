@@ -9,7 +9,7 @@ import pytest
 import skfuzzy
 from balancebot_control.fcmac import FCMAC, FCMACError
 from balancebot_control.fusion import FusionError, TorqueFusion
-from balancebot_control.normalization import TILT_RANGES, NormalizationError, Normalizer
+from balancebot_control.normalization import PAPER_TILT_RANGES, NormalizationError, Normalizer
 from balancebot_control.sdfs import SDFS, SDFSError, asymmetric_gaussian, default_spread
 from balancebot_control.t1fnn import T1FNN
 
@@ -80,7 +80,7 @@ def test_default_spread_crosses_at_half():
 
 
 def test_normalizer_eq5_and_errors():
-    norm = Normalizer(TILT_RANGES)
+    norm = Normalizer(PAPER_TILT_RANGES)
     z = norm.normalize([math.radians(10.0), math.radians(-300.0)])
     np.testing.assert_allclose(z, [0.75, 0.0])
     with pytest.raises(NormalizationError, match='expects 2 inputs'):
