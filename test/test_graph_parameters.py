@@ -21,6 +21,10 @@ NODES = [
     ('balancebot_control.branch_node:BranchNode', {'branch': 'wheel'}),
     ('balancebot_control.fusion_node:FusionNode', {}),
     ('balancebot_control.classical_node:ClassicalNode', {}),
+    ('balancebot_control.wheel_estimator_node:WheelEstimatorNode', {}),
+    ('balancebot_control.odometry_node:OdometryNode', {}),
+    ('balancebot_description.description_node:DescriptionPublisher', {}),
+    ('balancebot_bringup.live_view_node:LiveViewNode', {}),
     ('balancebot_tuner.tuner_node:TunerNode', {}),
     ('balancebot_bridge.bridge_node:SerialBridgeNode', {'port': '/nonexistent/balancebot-tty'}),
 ]

@@ -39,6 +39,7 @@ setup(
             'fusion = balancebot_control.fusion_node:main',
             'classical = balancebot_control.classical_node:main',
             'odometry = balancebot_control.odometry_node:main',
+            'wheel_estimator = balancebot_control.wheel_estimator_node:main',
         ],
     },
 )

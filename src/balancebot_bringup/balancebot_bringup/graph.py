@@ -205,6 +205,13 @@ def scenario_sample_time(scenario: str) -> float:
     return float(load_scenario(scenario).sample_time_s)
 
 
+def scenario_has_encoders(scenario: str) -> bool:
+    """``sensors.encoders`` of a scenario (False: the encoder-less prototype)."""
+    from balancebot_sim.scenario import load_scenario
+
+    return bool(load_scenario(scenario).sensors.encoders)
+
+
 def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpec, ...] = (),
                 ) -> list[NodeSpec]:
     """The node list of the graph for ``config`` (see module docstring)."""
@@ -259,6 +266,13 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
                               p('fusion', scenario=config.scenario,
                                 stale_timeout_s=mode_settings.get('fusion_stale_timeout_s'),
                                 **clock)))
+    if config.source == 'sim' and not scenario_has_encoders(config.scenario):
+        # The paper's prototype: no encoders, so the plant publishes no joint_states and the
+        # wheel_estimator stands in for them (docs/encoderless.md); controllers unchanged.
+        specs.append(NodeSpec('wheel_estimator', 'balancebot_control', 'wheel_estimator',
+                              'balancebot_control.wheel_estimator_node:WheelEstimatorNode',
+                              p('wheel_estimator', sample_grid_s=grid,
+                                wait_for_command=config.mode == 'lockstep', **common, **clock)))
     specs.extend(watch_nodes(config, p, clock))
     specs.extend(extra_nodes)
     names = [s.name for s in specs]

@@ -61,7 +61,8 @@ from balancebot_bringup.graph import (
 from balancebot_node_helpers import cli
 
 SOURCE_NODES = ('plant', 'serial_bridge')
-RESET_NODES = ('imu_filter', 'tilt_dflc', 'wheel_dflc', 'fusion', 'classical')
+RESET_NODES = ('imu_filter', 'tilt_dflc', 'wheel_dflc', 'fusion', 'classical',
+               'wheel_estimator')
 
 
 def wait_for_nodes(node: Any, executor: Any, names: Sequence[str], timeout_s: float,
@@ -522,6 +523,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help='wall-clock run time, s (default: until the episode ends)')
     ap.add_argument('--timeout', type=float, default=600.0)
     ap.add_argument('--log-dir', default=None, help='multi-process node logs')
+    ap.add_argument('--live-view', action='store_true', default=None,
+                    help='also serve the graph over Foxglove WebSocket on 127.0.0.1 '
+                         '(live_view node; adds the odometry and robot_description nodes)')
+    ap.add_argument('--live-view-port', type=int, default=None,
+                    help='live view TCP port (default: bringup.yaml, 8765)')
     return ap
 
 
@@ -546,7 +552,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     def body() -> int:
         config = config_from_settings(controller=args.controller, scenario=args.scenario,
                                       mode=mode, source=args.source, seed=args.seed,
-                                      port=args.port)
+                                      port=args.port, live_view=args.live_view,
+                                      live_view_port=args.live_view_port)
         result = run_graph(config, runner=args.runner, executor=args.executor, bag=args.record,
                            timeout_s=args.timeout, log_dir=args.log_dir,
                            duration_s=args.duration)
