@@ -128,3 +128,20 @@ def test_shipped_defaults_file_is_one_fair_run():
         assert sec['space']['names'] == list(space.names), name
         assert all(lo <= sec['values'][k] <= hi for k, lo, hi in zip(
             space.names, space.lower, space.upper, strict=True)), name
+
+
+def test_shipped_defaults_file_is_one_fair_run_and_matches_tuned_eta():
+    from balancebot_control.learning import TUNED_ETA_FILE, load_eta
+    from balancebot_control.lqr import FAIR_DEFAULTS_FILE
+
+    shipped = yaml.safe_load(FAIR_DEFAULTS_FILE.read_text())
+    assert fair.check_fairness(shipped) == []
+    assert {'lqr', 'pid', 'mjaya-dflc'} <= set(shipped['controllers'])
+    proto = shipped['protocol']
+    assert not set(proto['training']['seeds']) & set(proto['evaluation']['seeds'])
+    for sec in shipped['controllers'].values():
+        assert sec['command'].startswith('python -m balancebot_tuner.fair ')
+        assert len(sec['git_commit']) == 40
+    eta = shipped['controllers']['mjaya-dflc']['values']
+    assert load_eta(TUNED_ETA_FILE, 'tilt') == eta          # what the writer wrote, exactly
+    assert load_eta(TUNED_ETA_FILE, 'wheel')['eta_w'] == eta['eta_w']
