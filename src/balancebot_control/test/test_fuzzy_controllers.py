@@ -174,3 +174,32 @@ def test_position_loop_balances_and_bounds_the_drift(case, seed):
     # Without the loop these seeds end 1.4-2.6 m away (docs/dflc.md); LQR within 0.1 m.
     assert abs(x_err[-1]) < 0.3
     assert float(np.sqrt(np.mean(x_err ** 2))) < 0.5
+
+
+def test_working_split_ranges_and_prior_weights(case1):
+    """Issue 10 design: branch saturations limit/share, theta_dot range, own prior weights."""
+    from balancebot_control.lqr import design_lqr
+    from balancebot_control.normalization import PAPER_TILT_RANGES, TILT_RANGES
+
+    limit = case1.actuator.torque_limit_nm
+    ctl = make_controller('dflc', case1)
+    assert ctl.tilt.u_max == pytest.approx(limit / 0.7)
+    assert ctl.wheel.u_max == pytest.approx(limit / 0.3)
+    assert ctl.tilt.normalizer.ranges == TILT_RANGES
+    assert ctl.tilt.error_rate_weight == pytest.approx(0.3)
+    lit = make_controller('dflc-literal', case1)
+    assert lit.tilt.u_max == lit.wheel.u_max == limit
+    assert lit.tilt.normalizer.ranges == PAPER_TILT_RANGES
+    # the fused prior is the LQR law of prior_q near upright (both shares)
+    q = (1.0, 10.0, 300.0, 1.0)
+    ctl = make_controller('dflc', case1, prior_q=list(q), prior_r=2.0, adapt=False)
+    k = design_lqr(case1, q, 2.0)
+    h = 1e-4
+    for br, col in ((ctl.tilt, 2), (ctl.wheel, 0)):
+        share = 0.7 if br is ctl.tilt else 0.3
+        slope = share * (br.output((h, 0.0)) - br.output((-h, 0.0))) / (2 * h)
+        assert slope == pytest.approx(-k[col], rel=0.1)
+    with pytest.raises(LearningError, match='prior_q'):
+        make_controller('dflc', case1, prior_q=[1.0, 2.0])
+    with pytest.raises(LearningError, match='prior_r'):
+        make_controller('dflc', case1, prior_r=0.0)
