@@ -142,7 +142,7 @@ def render_markdown(result: dict[str, Any]) -> str:
     """comparison.md from the result dict written to comparison.json."""
     lines = ['# Reproduction of Tables 3-4 (balancebot)', '',
              f"Command: `{result['command']}`", '',
-             f"Seeds 0..{result['seeds'] - 1} per scenario; cells are **mean ± std (worst)** over "
+             f"Seeds {_seed_range(result)} per scenario; cells are **mean ± std (worst)** over "
              'the episodes where the metric is defined (worst = max; falls end an episode). '
              "Paper values (Tables 3-4) are in brackets; the paper's MJaya-DFLC row is set "
              'beside our dflc and mjaya-dflc. Metrics: docs/metrics.md (true state, '
@@ -379,14 +379,20 @@ def pareto_summary(front: Sequence[dict[str, Any]],
     return out
 
 
+def _seed_range(result: dict[str, Any]) -> str:
+    start = int(result.get('seed_start', 0))
+    return f"{start}..{start + result['seeds'] - 1}"
+
+
 def run_pareto(scenarios: Sequence[str], seeds: int, duration: float | None,
                per_episode: dict[str, dict[str, list]], *, engine: str,
-               executor: Executor | None, workers: int) -> dict[str, Any]:
+               executor: Executor | None, workers: int, seed_start: int = 0) -> dict[str, Any]:
     """LQR grid on the same scenarios and seeds; front, controller points, dominance."""
     from balancebot_tuner.batch_episode import EpisodeJob
 
     grid = pareto_weights()
-    cells = [(s, g, seed) for s in scenarios for g in range(len(grid)) for seed in range(seeds)]
+    cells = [(s, g, seed) for s in scenarios for g in range(len(grid))
+             for seed in range(seed_start, seed_start + seeds)]
     jobs = [EpisodeJob(_scenario(s, duration), 'lqr', seed, grid[g]) for s, g, seed in cells]
     rows = map_episodes(jobs, _episode_row, engine=engine, executor=executor, workers=workers)
     out: dict[str, Any] = {'grid': PARETO_GRID}
@@ -404,8 +410,12 @@ def run_pareto(scenarios: Sequence[str], seeds: int, duration: float | None,
 def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int, out: Path, *,
                 workers: int = 2, plot_seed: int = 0, duration: float | None = None,
                 command: str = '', engine: str = 'batch',
-                executor: Executor | None = None, pareto: bool = True) -> dict[str, Any]:
+                executor: Executor | None = None, pareto: bool = True,
+                seed_start: int = 0) -> dict[str, Any]:
     """Run everything, write comparison.json/.md and figures into ``out``; return the result.
+
+    Seeds ``seed_start .. seed_start + seeds - 1`` per scenario (held-out comparisons start
+    past every seed a tuning used, e.g. 100).
 
     ``engine`` / ``executor`` (balancebot_tuner.executors): how the episodes run; None builds a
     process pool of ``workers`` (none with 1). The compute times come from the timing pass.
@@ -418,9 +428,13 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
     if seeds < 1:
         msg = f'compare --seeds must be >= 1, got {seeds}'
         raise CompareError(msg)
+    if seed_start < 0:
+        msg = f'compare --seed-start must be >= 0, got {seed_start}'
+        raise CompareError(msg)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(c, s, seed, duration)
-            for s in scenarios for c in controllers for seed in range(seeds)]
+            for s in scenarios for c in controllers
+            for seed in range(seed_start, seed_start + seeds)]
     from balancebot_control.registry import make_controller
     descriptions = {}
     for c in controllers:   # builds (and caches) the fuzzy priors once, before the pool forks
@@ -439,7 +453,8 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
         for (c, s, _seed, _), metrics in zip(jobs, rows, strict=True):
             per_episode[s][c].append(metrics)
         front = (run_pareto(scenarios, seeds, duration, per_episode, engine=engine,
-                            executor=executor, workers=workers) if pareto else None)
+                            executor=executor, workers=workers, seed_start=seed_start)
+                 if pareto else None)
     wall = time.perf_counter() - t0
     agg = {s: {c: aggregate(per_episode[s][c]) for c in controllers} for s in scenarios}
 
@@ -448,7 +463,8 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
         for sc in scenarios:
             name = f'{sc}_pareto.png'
             plot_pareto(front[sc]['front'], front[sc]['points'], out / name,
-                        f'{sc}, seeds 0..{seeds - 1}: controllers and the LQR weight sweep')
+                        f'{sc}, seeds {seed_start}..{seed_start + seeds - 1}: controllers '
+                        'and the LQR weight sweep')
             figures.append(name)
     compute_us: dict[str, float] = {}
     for i, sc in enumerate(scenarios):
@@ -467,7 +483,8 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
     result = {
         'impulse_kick': impulse_kick(_scenario(scenarios[0], duration)),
         'command': command, 'controllers': list(controllers), 'scenarios': list(scenarios),
-        'seeds': seeds, 'plot_seed': plot_seed, 'timing_scenario': scenarios[0],
+        'seeds': seeds, 'seed_start': seed_start, 'plot_seed': plot_seed,
+        'timing_scenario': scenarios[0],
         'duration_override_s': duration, 'wall_time_s': wall, 'workers': workers,
         'engine': engine,
         'aggregate': agg, 'episodes': per_episode, 'compute_us': compute_us,
@@ -486,7 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--scenarios', nargs='+', default=['case1', 'case2'])
     p.add_argument('--controllers', nargs='+', default=None,
                    help='registry names (default: dflc [mjaya-dflc] t1fnn fcmac lqr pid)')
-    p.add_argument('--seeds', type=int, default=20, help='seeds 0..S-1 per scenario')
+    p.add_argument('--seeds', type=int, default=20, help='S seeds per scenario')
+    p.add_argument('--seed-start', type=int, default=0,
+                   help='first seed (held-out comparisons: past every tuning seed, e.g. 100)')
     p.add_argument('--out', type=Path, default=Path('results/comparison'))
     p.add_argument('--workers', type=int, default=min(2, os.cpu_count() or 1))
     add_executor_arguments(p, workers=False)
@@ -517,7 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  workers=cluster_workers(executor, args.workers),
                                  plot_seed=args.plot_seed, duration=args.duration,
                                  command=command, engine=args.engine, executor=executor,
-                                 pareto=not args.no_pareto)
+                                 pareto=not args.no_pareto, seed_start=args.seed_start)
     except (CompareError, ValueError) as exc:
         print(f'compare: {exc}', file=sys.stderr)
         return 2

@@ -44,3 +44,29 @@ def test_aggregate_matches_episode_rows(report):
 def test_unknown_controller_is_rejected(tmp_path, capsys):
     assert main(['--controllers', 'nope', '--out', str(tmp_path)]) == 2
     assert 'unknown controller' in capsys.readouterr().err
+
+
+def test_seed_start_runs_the_held_out_seeds(tmp_path):
+    """--seed-start 100 --seeds 1: the one lqr row is the episode of seed 100, not of seed 0."""
+    from balancebot_sim.scenario import load_scenario
+    from balancebot_tuner.episode import run_episode
+    from balancebot_tuner.metrics import episode_metrics
+
+    rc = main(['--scenarios', 'case1', '--controllers', 'lqr', '--seeds', '1', '--seed-start',
+               '100', '--duration', '1.5', '--workers', '1', '--no-pareto', '--out',
+               str(tmp_path)])
+    assert rc == 0
+    data = json.loads((tmp_path / 'comparison.json').read_text())
+    assert data['seed_start'] == 100
+    [row] = data['episodes']['case1']['lqr']
+    scenario = load_scenario('case1', {'duration_s': 1.5})
+    want = {seed: episode_metrics(run_episode(scenario, 'lqr', seed=seed))['tilt_rmse_deg']
+            for seed in (0, 100)}
+    assert want[0] != want[100]
+    assert row['tilt_rmse_deg'] == pytest.approx(want[100], abs=1e-12)
+    assert 'Seeds 100..100 per scenario' in (tmp_path / 'comparison.md').read_text()
+
+
+def test_negative_seed_start_is_rejected(tmp_path, capsys):
+    assert main(['--controllers', 'lqr', '--seed-start', '-1', '--out', str(tmp_path)]) == 2
+    assert 'seed-start' in capsys.readouterr().err
