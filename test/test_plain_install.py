@@ -41,10 +41,11 @@ NODES = {
     'wheel_dflc': '~/reset', 'branch': '~/reset', 'fusion': '~/reset', 'classical': '~/reset',
     'tuner': '~/cancel', 'serial_bridge': 'log:serial bridge on', 'odometry': '~/reset',
     'description_publisher': 'log:robot_description published', 'live_view': 'log:live view on',
+    'wheel_estimator': '~/reset',
 }
 #: Long-running non-node executables -> the line they print once up.
 SERVICES = {'sim_board': 'simulated board on'}
-STARTUP_TIMEOUT_S = 240.0   # 12 node processes on 2 loaded cores
+STARTUP_TIMEOUT_S = 240.0   # 13 node processes on 2 loaded cores
 
 
 def _entry_points() -> set[tuple[str, str]]:
