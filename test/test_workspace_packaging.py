@@ -72,6 +72,12 @@ UPWARD_TEST_IMPORTS = {
     ('balancebot_bridge', 'test_bridge_node.py'): {'balancebot_bringup'},
     ('balancebot_tuner', 'test_tuner_node_graph.py'): {'balancebot_bringup'},
     ('balancebot_tuner', 'test_tuner_node_settings.py'): {'balancebot_bringup'},
+    ('balancebot_sim', 'test_encoders_plant_node.py'): {'balancebot_bringup',
+                                                        'balancebot_control'},
+    ('balancebot_control', 'test_wheel_estimator.py'): {'balancebot_tuner'},
+    ('balancebot_control', 'test_wheel_estimator_graph.py'): {'balancebot_tuner',
+                                                              'balancebot_bringup'},
+    ('balancebot_control', 'test_wheel_estimator_node.py'): {'balancebot_bringup'},
 }
 
 

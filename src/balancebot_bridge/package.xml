@@ -14,6 +14,9 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- ~/arm (std_srvs/SetBool), ~/estop (std_srvs/Trigger) and the estop topic (std_msgs/Empty). -->
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>balancebot_node_helpers</exec_depend>
   <!-- sim_board.py (the simulated board runs the plant core). -->
   <exec_depend>balancebot_sim</exec_depend>
@@ -28,6 +31,8 @@
   <!-- pyproject.toml's pytest addopts pass timeout=600: the plugin must be installed. -->
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- test_bridge_hold.py checks the hold law's default gains against the LQR design. -->
+  <test_depend>balancebot_control</test_depend>
   <!-- Not declared on purpose:
        * crc (PyPI `crc`, test_bridge_protocol.py: an independent CRC-16/CCITT-FALSE): no rosdep
          key; pip-only (requirements.txt pins it).

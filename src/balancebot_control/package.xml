@@ -34,7 +34,11 @@
        * balancebot_tuner: test_classical_lqr.py, test_classical_pid.py,
          test_fuzzy_controllers.py and test_batch_control_episodes.py run episodes with its
          runner; it depends on this package, so a test_depend would make a cycle (colcon orders
-         by test dependencies too). Run them in a workspace with the tuner built. -->
+         by test dependencies too). Run them in a workspace with the tuner built.
+       * balancebot_tuner, balancebot_bringup (integration tests of the encoder-less estimate):
+         test_wheel_estimator.py (the tuner's episode runner), test_wheel_estimator_graph.py
+         (the bringup's graph runner + the tuner's runner), test_wheel_estimator_node.py (the
+         bringup's test helpers); both depend on this package (a cycle as above). -->
 
   <export>
     <build_type>ament_python</build_type>

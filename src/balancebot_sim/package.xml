@@ -25,6 +25,10 @@
   <!-- pyproject.toml's pytest addopts pass timeout=600: the plugin must be installed. -->
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- Not declared on purpose: balancebot_control and balancebot_bringup, imported by the
+       integration test test_encoders_plant_node.py (the plant node without encoders, driven by
+       the bringup's test helpers and the control estimator); both depend on this package, so a
+       test_depend would make a cycle. -->
 
   <export>
     <build_type>ament_python</build_type>

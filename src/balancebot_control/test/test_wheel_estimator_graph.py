@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from balancebot_bringup.graph import GraphConfig, NodeSpec
+from balancebot_bringup.graph import GraphConfig, build_graph
 from balancebot_bringup.recorder import read_bag
 from balancebot_bringup.report import trajectory_from_bag
 from balancebot_bringup.runners import run_graph
@@ -18,13 +18,12 @@ def test_encoderless_graph_reproduces_the_core_runner(tmp_path, controller):
 
     scenario = tmp_path / 'noenc.yaml'
     scenario.write_text('base: case1\nsensors: {encoders: false}\n', encoding='utf-8')
-    estimator = NodeSpec('wheel_estimator', 'balancebot_control', 'wheel_estimator',
-                         'balancebot_control.wheel_estimator_node:WheelEstimatorNode',
-                         {'scenario': str(scenario), 'sample_grid_s': 0.01})
+    config = GraphConfig(controller=controller, scenario=str(scenario), seed=2, duration_s=1.5)
+    # The bringup adds the estimator by itself for a scenario without encoders.
+    names = [spec.name for spec in build_graph(config)]
+    assert names.count('wheel_estimator') == 1
     bag = tmp_path / 'bag'
-    result = run_graph(GraphConfig(controller=controller, scenario=str(scenario), seed=2,
-                                   duration_s=1.5),
-                       runner='one', bag=bag, timeout_s=120.0, extra_nodes=[estimator])
+    result = run_graph(config, runner='one', bag=bag, timeout_s=120.0)
     assert result['status']['state'] == 'finished'
     # Only the estimator publishes joint_states (the plant has no encoders).
     msgs = read_bag(bag)

@@ -65,8 +65,21 @@ def params_yaml(eta: Sequence[float], header: Sequence[str] = ()) -> str:
     lines = [f'# {h}' for h in header]
     for node in BRANCH_NODES:
         lines += [f'{node}:', '  ros__parameters:']
-        lines += [f'    {name}: {float(v)!r}' for name, v in zip(ETA_NAMES, eta, strict=True)]
+        lines += [f'    {name}: {yaml_float(v)}' for name, v in zip(ETA_NAMES, eta, strict=True)]
     return '\n'.join(lines) + '\n'
+
+
+def yaml_float(value: float) -> str:
+    """``repr`` of a float that YAML 1.1 (PyYAML) also reads as a float, not a string.
+
+    ``repr(1e-05)`` is ``'1e-05'``, which PyYAML's resolver takes for a string (YAML 1.1 floats
+    need a dot); ``'1.0e-05'`` reads back as the same float everywhere.
+    """
+    text = repr(float(value))
+    mantissa, sep, exponent = text.partition('e')
+    if sep and '.' not in mantissa:
+        text = f'{mantissa}.0e{exponent}'
+    return text
 
 
 def write_params_file(path: str | Path, eta: Sequence[float], header: Sequence[str] = ()) -> None:

@@ -195,3 +195,18 @@ def test_engine_several_scenarios_shape_and_mean() -> None:
         assert per.shape == (3, 2, 2)
         np.testing.assert_allclose(eng.evaluate_batch(cand), per.reshape(3, -1).mean(axis=1))
         assert not np.array_equal(per[:, 0], per[:, 1])     # 15 deg start costs more than 8
+
+
+@pytest.mark.parametrize('eta', [(1e-2, 1e-4, 1e-5), (6.5487605743239094e-3, 3e-7, 1e-3)])
+def test_params_file_reads_back_as_floats(tmp_path, eta):
+    """1e-05 written as repr would read back as the string '1e-05' (YAML 1.1): it must not."""
+    import yaml
+    from balancebot_tuner.tune import write_params_file
+
+    path = tmp_path / 'best_eta.yaml'
+    write_params_file(path, eta, header=['test'])
+    data = yaml.safe_load(path.read_text())
+    for node in ('tilt_dflc', 'wheel_dflc'):
+        values = list(data[node]['ros__parameters'].values())
+        assert all(type(v) is float for v in values), values
+        assert values == list(eta)

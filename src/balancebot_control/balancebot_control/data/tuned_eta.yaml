@@ -5,9 +5,9 @@ tilt_dflc:
   ros__parameters:
     eta_w: 0.0065487605743239094
     eta_c: 0.0001
-    eta_sigma: 1e-05
+    eta_sigma: 1.0e-05
 wheel_dflc:
   ros__parameters:
     eta_w: 0.0065487605743239094
     eta_c: 0.0001
-    eta_sigma: 1e-05
+    eta_sigma: 1.0e-05
