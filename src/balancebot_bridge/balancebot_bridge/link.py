@@ -42,6 +42,20 @@ class LinkStats:
     heartbeats_tx: int = 0
 
 
+def check_link_settings(baud: int, reset_wait_s: float, reconnect_period_s: float,
+                        link_timeout_s: float) -> None:
+    """Raise :class:`LinkError` for a non-positive baud rate or a negative time (s)."""
+    if baud <= 0:
+        msg = f'baud must be > 0, got {baud!r}'
+        raise LinkError(msg)
+    for name, value in (('reset_wait_s', reset_wait_s),
+                        ('reconnect_period_s', reconnect_period_s),
+                        ('link_timeout_s', link_timeout_s)):
+        if not value >= 0.0:
+            msg = f'{name} must be >= 0, got {value!r}'
+            raise LinkError(msg)
+
+
 class SerialLink:
     """Threaded serial port with reconnect (see module docstring)."""
 
@@ -53,15 +67,7 @@ class SerialLink:
                  log: Callable[[str], None] | None = None,
                  serial_factory: Callable[..., serial.Serial] = serial.Serial,
                  heartbeat_period_s: float = 0.0) -> None:
-        if baud <= 0:
-            msg = f'baud must be > 0, got {baud!r}'
-            raise LinkError(msg)
-        for name, value in (('reset_wait_s', reset_wait_s),
-                            ('reconnect_period_s', reconnect_period_s),
-                            ('link_timeout_s', link_timeout_s)):
-            if not value >= 0.0:
-                msg = f'{name} must be >= 0, got {value!r}'
-                raise LinkError(msg)
+        check_link_settings(baud, reset_wait_s, reconnect_period_s, link_timeout_s)
         self.port = port
         self.baud = baud
         self.on_frame = on_frame

@@ -39,7 +39,7 @@ from dataclasses import asdict, fields
 from typing import Any
 
 from balancebot_bridge import protocol as p
-from balancebot_bridge.link import LinkError, LinkStats, SerialLink
+from balancebot_bridge.link import LinkStats, SerialLink, check_link_settings
 
 IPC_BUFFER_BYTES = 1 << 19
 STATS_PERIOD_S = 0.1
@@ -73,15 +73,7 @@ class LinkProcess:
                  link_timeout_s: float = 0.5, pulse_dtr: bool = True,
                  log: Callable[[str], None] | None = None,
                  heartbeat_period_s: float = 0.0) -> None:
-        if baud <= 0:
-            msg = f'baud must be > 0, got {baud!r}'
-            raise LinkError(msg)
-        for name, value in (('reset_wait_s', reset_wait_s),
-                            ('reconnect_period_s', reconnect_period_s),
-                            ('link_timeout_s', link_timeout_s)):
-            if not value >= 0.0:
-                msg = f'{name} must be >= 0, got {value!r}'
-                raise LinkError(msg)
+        check_link_settings(baud, reset_wait_s, reconnect_period_s, link_timeout_s)
         self.port = port
         self.baud = baud
         self.on_frame = on_frame
