@@ -314,6 +314,11 @@ def test_serial_bridge_node_against_the_firmware_in_simavr(simavr: tuple[Path, P
                           and len(imus) >= 10, 20.0), bridge.link_statistics()
         stats = bridge.link_statistics()
         assert stats['configured'] == 1 and stats['firmware_version'] == 0x0200
+        # The port opens mid-stream (the firmware sends HELLO before anyone listens): at most the
+        # one partial frame before the first delimiter fails its CRC (measured: 0 or 1, before
+        # CONFIG, in 9 fresh-clone runs). After the configuration the link must be clean.
+        crc_at_config = stats['crc_errors']
+        assert crc_at_config <= 1, stats
         assert stats['board_armed'] == 0 and stats['board_mode'] == 'DISARMED'
         # The MPU6050 model reads 1 g on +z (8192 counts at +-4 g), still.
         m = imus[-1]
@@ -338,12 +343,7 @@ def test_serial_bridge_node_against_the_firmware_in_simavr(simavr: tuple[Path, P
         assert spin_until(lambda: bridge.link_statistics()['board_mode'] == 'DISARMED', 5.0)
         stats = bridge.link_statistics()
         assert stats['estops'] == 1 and stats['board_armed'] == 0
-        # A pty to simavr can lose bytes when the host stalls (seen once in a fresh-clone CI at
-        # load ~30: 1 CRC error in ~100 frames); the bridge drops and counts such a frame as
-        # designed, and the next frame's sequence number shows the loss. Systematic corruption
-        # (an encoding bug) would corrupt many frames: that still fails here.
-        assert stats['crc_errors'] <= stats['dropped_seq'], stats
-        assert stats['crc_errors'] <= max(1, stats['frames_rx'] // 100), stats
+        assert stats['crc_errors'] == crc_at_config, stats
         assert stats['commands'] >= n_cmd // 2
         print(f'simavr e2e: {stats["sensor_frames"]} SENSOR frames, {stats["commands"]} '
               f'commands, rtt p50 {stats["rtt_ms_p50"]} ms, e-stop -> DISARMED')
