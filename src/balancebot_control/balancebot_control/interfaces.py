@@ -27,10 +27,16 @@ class Observation:
 
 @dataclass(frozen=True)
 class Reference:
-    """Set points: x_ref (m) for the wheel branch, theta_ref (rad) for the tilt branch."""
+    """Set points: x_ref (m) for the wheel branch, theta_ref (rad) for the tilt branch.
+
+    ``x_dot_mps`` is the forward-velocity reference (m/s) of a driven robot
+    (:mod:`balancebot_control.drive`): every controller uses ``x_dot - x_dot_mps`` where it used
+    ``x_dot``, so the default 0 leaves the behavior unchanged to the bit.
+    """
 
     x_m: float = 0.0
     theta_rad: float = 0.0
+    x_dot_mps: float = 0.0
 
 
 class Controller(Protocol):
