@@ -20,6 +20,8 @@
   <exec_depend>balancebot_node_helpers</exec_depend>
   <!-- sim_board.py (the simulated board runs the plant core). -->
   <exec_depend>balancebot_sim</exec_depend>
+  <!-- motor_map.py: the per-wheel split clamps the yaw torque with drive.limit_yaw_torque. -->
+  <exec_depend>balancebot_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- pyserial -->
   <exec_depend>python3-serial</exec_depend>
@@ -31,8 +33,6 @@
   <!-- pyproject.toml's pytest addopts pass timeout=600: the plugin must be installed. -->
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- test_bridge_hold.py checks the hold law's default gains against the LQR design. -->
-  <test_depend>balancebot_control</test_depend>
   <!-- Not declared on purpose:
        * crc (PyPI `crc`, test_bridge_protocol.py: an independent CRC-16/CCITT-FALSE): no rosdep
          key; pip-only (requirements.txt pins it).

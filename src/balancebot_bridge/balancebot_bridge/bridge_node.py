@@ -9,8 +9,10 @@ one for the other (no ``plant/*`` topics, no ``~/reset``; ``/clock`` only with `
   ``left_wheel_joint``/``right_wheel_joint``: wheel angle relative to the body from the encoder
   counts, rad, and its finite difference over the board time, rad/s);
 * consumes ``wheel_torque_cmd`` (geometry_msgs/WrenchStamped, reliable depth 10, torque.y = total
-  wheel torque N*m, + forward, stamped with the sample it answers) and sends the PWM pair from
-  :func:`balancebot_bridge.motor_map.torque_to_pwm` at the measured wheel speed;
+  wheel torque N*m, + forward; torque.z = yaw torque ``tau_R - tau_L`` N*m, + turns left; stamped
+  with the sample it answers) and sends the (left, right) PWM pair from
+  :func:`balancebot_bridge.motor_map.torques_to_pwm` at each wheel's measured speed (the yaw
+  torque limited to the headroom the total leaves; torque.z = 0 is the equal split of before);
 * publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period_s``;
 * **arming**: the board boots disarmed and ignores PWM until armed. ``~/arm``
   (std_srvs/SetBool: true arms once the board is configured, false disarms) is the only way to
@@ -209,6 +211,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._stale = True
         self._commands = 0
         self._unmatched_commands = 0
+        self._rejected_commands = 0
         self._stale_stops = 0
         self._last_pwm = (0, 0)
         self._rtt_ms: deque[float] = deque(maxlen=WINDOW)
@@ -581,9 +584,12 @@ class SerialBridgeNode(NumericParametersMixin, Node):
     # -------------------------------------------------------------------------- commands
     def _on_command(self, msg: WrenchStamped) -> None:
         torque = float(msg.wrench.torque.y)
-        if not math.isfinite(torque):
-            self.get_logger().warning(f'non-finite torque command {torque!r} ignored',
-                                      throttle_duration_sec=1.0)
+        yaw_torque = float(msg.wrench.torque.z)
+        if not (math.isfinite(torque) and math.isfinite(yaw_torque)):
+            self._rejected_commands += 1
+            self.get_logger().warning(
+                f'non-finite torque command (y {torque!r}, z {yaw_torque!r}) ignored',
+                throttle_duration_sec=1.0)
             return
         stamp = _stamp_ns(msg.header)
         if stamp < self._last_cmd_stamp:
@@ -598,7 +604,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             sensor_seq = self._seq.last or 0
         else:
             sensor_seq = entry[0]
-        pwm = motor_map.torque_to_pwm(torque, self._wheel_speed, self._motor)
+        pwm = motor_map.torques_to_pwm(torque, yaw_torque, self._wheel_speed, self._motor)
         sent = self._link.send(p.PwmFrame(pwm[0], pwm[1], sensor_seq))
         now = time.monotonic()
         self._last_cmd_stamp = stamp
@@ -668,6 +674,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             'last_pwm_left': int(self._last_pwm[0]),
             'last_pwm_right': int(self._last_pwm[1]),
             'unmatched_commands': self._unmatched_commands,
+            'non_finite_commands': self._rejected_commands,
             'stale_command_stops': self._stale_stops,
             'stale_command_events': self._stale_events,
             'arm_requested': int(self._arm_wanted),

@@ -12,10 +12,19 @@ with ``w`` the wheel speed RELATIVE TO THE BODY (rad/s; what the encoders measur
 does not move below a PWM of ``pwm_dead_zone`` (static friction and the L298N's minimum on-time),
 so the effective duty is ``d = sign(pwm) (|pwm| - dz) / (pwm_max - dz)`` above it and 0 below.
 
-* :func:`torque_to_pwm` (host/bridge): total torque of both wheels (N*m) -> PWM per motor,
-  inverting the model at the measured wheel speed (back-EMF compensation) and adding the dead
-  zone back (dead-zone compensation); rounded to integers and saturated at ``pwm_max``.
-* :func:`pwm_to_torque` (simulated board): PWM pair -> total torque at the true wheel speed.
+* :func:`torques_to_pwm` (host/bridge): total torque of both wheels and the yaw (differential)
+  torque (N*m) -> PWM per motor, inverting the model at each wheel's measured speed (back-EMF
+  compensation) and adding the dead zone back (dead-zone compensation); rounded to integers and
+  saturated at ``pwm_max``. :func:`torque_to_pwm` is the same with no yaw torque.
+* :func:`pwm_to_torques` (simulated board): PWM pair -> (total, yaw) torque at each wheel's true
+  speed; :func:`pwm_to_torque` the total only.
+
+Per-wheel split (docs/hardware.md): ``tau`` = total (WrenchStamped torque.y), ``dtau`` = yaw torque
+``tau_R - tau_L`` (torque.z, + turns left, counter-clockwise seen from above), so
+``tau_L = (tau - dtau) / 2`` and ``tau_R = (tau + dtau) / 2``. :func:`wheel_torques` limits
+``dtau`` to the headroom the total leaves so that no wheel exceeds half of the limit (the total,
+which keeps the robot upright, has priority; with ``dtau = 0`` the split is exactly the old
+``tau / 2`` per wheel).
 
 Without back-EMF compensation (``back_emf_compensation = False``, the default) the map is the
 linear ``d = tau / tau_stall_eff`` most hobby firmware uses (and balancebot_sim's motor model
@@ -28,6 +37,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from balancebot_control.drive import limit_yaw_torque
 
 N_MOTORS = 2
 
@@ -153,12 +164,44 @@ def pwm_to_duty(pwm: int, params: MotorParams) -> float:
     return math.copysign(duty, pwm)
 
 
+def wheel_torques(total_nm: float, yaw_nm: float,
+                  torque_limit_nm: float) -> tuple[float, float]:
+    """(total, yaw) torque -> (left, right) wheel torque, N*m, each within +-limit / 2.
+
+    The yaw torque is clamped to ``limit - |total|`` (0 when the total alone reaches the limit),
+    so ``|tau_L|, |tau_R| <= limit / 2`` whenever ``|total| <= limit``; the total is never
+    changed (a total beyond the limit saturates in the motors as before).
+    """
+    tau = _finite('total_nm', total_nm)
+    dtau = _finite('yaw_nm', yaw_nm)
+    limit = _finite('torque_limit_nm', torque_limit_nm)
+    if limit <= 0.0:
+        msg = f'torque_limit_nm must be > 0, got {torque_limit_nm!r}'
+        raise MotorMapError(msg)
+    dtau = limit_yaw_torque(tau, dtau, limit)   # the controllers' own clamp (drive.py)
+    return (tau - dtau) / N_MOTORS, (tau + dtau) / N_MOTORS
+
+
+def torques_to_pwm(torque_nm: float, yaw_torque_nm: float,
+                   wheel_speed_radps: tuple[float, float],
+                   params: MotorParams) -> tuple[int, int]:
+    """(total, yaw) torque (N*m) at the (left, right) relative wheel speeds -> (left, right) PWM.
+
+    Split by :func:`wheel_torques` with the motors' full-duty stall torque as the limit.
+    """
+    per_wheel = wheel_torques(_finite('torque_nm', torque_nm),
+                              _finite('yaw_torque_nm', yaw_torque_nm),
+                              params.full_duty_torque_nm)
+    return tuple(duty_to_pwm(torque_to_duty(tau, _finite('wheel_speed_radps', w), params),
+                             params)
+                 for tau, w in zip(per_wheel, wheel_speed_radps,
+                                   strict=True))  # type: ignore[return-value]
+
+
 def torque_to_pwm(torque_nm: float, wheel_speed_radps: tuple[float, float],
                   params: MotorParams) -> tuple[int, int]:
     """Total torque of both wheels (N*m, + forward) -> (left, right) PWM, split equally."""
-    tau = _finite('torque_nm', torque_nm) / N_MOTORS
-    return tuple(duty_to_pwm(torque_to_duty(tau, _finite('wheel_speed_radps', w), params),
-                             params) for w in wheel_speed_radps)  # type: ignore[return-value]
+    return torques_to_pwm(torque_nm, 0.0, wheel_speed_radps, params)
 
 
 def pwm_to_torque(pwm: tuple[int, int], wheel_speed_radps: tuple[float, float],
@@ -168,6 +211,23 @@ def pwm_to_torque(pwm: tuple[int, int], wheel_speed_radps: tuple[float, float],
     ``back_emf=False`` models ideal motors (torque = duty * stall torque at V_eff, no speed
     dependence): the inverse of the linear map, used when the plant's actuator is ideal.
     """
-    return sum(duty_to_torque(pwm_to_duty(p, params),
-                              _finite('wheel_speed_radps', w) if back_emf else 0.0, params)
-               for p, w in zip(pwm, wheel_speed_radps, strict=True))
+    return sum(pwm_to_wheel_torques(pwm, wheel_speed_radps, params, back_emf))
+
+
+def pwm_to_wheel_torques(pwm: tuple[int, int], wheel_speed_radps: tuple[float, float],
+                         params: MotorParams, back_emf: bool = True) -> tuple[float, float]:
+    """(left, right) PWM at each wheel's relative speed -> (left, right) motor torque, N*m."""
+    left, right = (duty_to_torque(pwm_to_duty(p, params),
+                                  _finite('wheel_speed_radps', w) if back_emf else 0.0, params)
+                   for p, w in zip(pwm, wheel_speed_radps, strict=True))
+    return left, right
+
+
+def pwm_to_torques(pwm: tuple[int, int], wheel_speed_radps: tuple[float, float],
+                   params: MotorParams, back_emf: bool = True) -> tuple[float, float]:
+    """(left, right) PWM at each wheel's relative speed -> (total, yaw) torque, N*m.
+
+    ``total = tau_L + tau_R`` (what :func:`pwm_to_torque` returns), ``yaw = tau_R - tau_L``.
+    """
+    left, right = pwm_to_wheel_torques(pwm, wheel_speed_radps, params, back_emf)
+    return sum((left, right)), right - left   # the total summed exactly as pwm_to_torque

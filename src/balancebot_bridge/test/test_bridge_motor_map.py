@@ -96,3 +96,73 @@ def test_non_finite_inputs_rejected() -> None:
         mm.torque_to_pwm(float('nan'), (0.0, 0.0), mm.MotorParams())
     with pytest.raises(mm.MotorMapError, match='wheel_speed_radps must be finite'):
         mm.pwm_to_torque((10, 10), (float('inf'), 0.0), mm.MotorParams())
+
+
+def test_wheel_split_convention_and_limit() -> None:
+    # dtau = tau_R - tau_L, + turns left: the right wheel pushes harder.
+    assert mm.wheel_torques(1.0, 0.4, 2.0) == pytest.approx((0.3, 0.7))
+    assert mm.wheel_torques(1.0, 0.0, 2.0) == (0.5, 0.5)
+    # The yaw torque only gets the headroom the total leaves: no wheel beyond limit / 2.
+    left, right = mm.wheel_torques(1.5, 1.0, 2.0)
+    assert (left, right) == pytest.approx((0.5, 1.0))
+    assert left + right == pytest.approx(1.5)
+    assert mm.wheel_torques(-1.5, -1.0, 2.0) == pytest.approx((-0.5, -1.0))
+    # The total alone at (or past) the limit: no yaw torque at all, the total unchanged.
+    assert mm.wheel_torques(2.5, 1.0, 2.0) == (1.25, 1.25)
+    with pytest.raises(mm.MotorMapError, match='yaw_nm must be finite'):
+        mm.wheel_torques(0.0, float('inf'), 2.0)
+    with pytest.raises(mm.MotorMapError, match='torque_limit_nm must be > 0'):
+        mm.wheel_torques(0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_split_never_exceeds_half_the_limit_per_wheel(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for tau, dtau, limit in zip(rng.uniform(-3, 3, 3000), rng.uniform(-3, 3, 3000),
+                                rng.uniform(0.1, 3, 3000), strict=True):
+        left, right = mm.wheel_torques(float(tau), float(dtau), float(limit))
+        assert left + right == pytest.approx(tau, abs=1e-12)
+        if abs(tau) <= limit:
+            assert max(abs(left), abs(right)) <= 0.5 * limit + 1e-12
+        # Clamped, never reversed or enlarged.
+        assert abs(right - left) <= abs(dtau) + 1e-12
+        assert (right - left) * dtau >= 0.0
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_yaw_torque_round_trip_through_pwm_and_board_motors(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    params = mm.MotorParams()  # linear map: the ideal board motors invert it
+    step = params.full_duty_torque_nm / (params.pwm_max - params.pwm_dead_zone)
+    for _ in range(2000):
+        tau, dtau = (float(v) for v in rng.uniform(-1.0, 1.0, 2))
+        w = (float(rng.uniform(-15, 15)), float(rng.uniform(-15, 15)))
+        pwm = mm.torques_to_pwm(tau, dtau, w, params)
+        want_l, want_r = mm.wheel_torques(tau, dtau, params.full_duty_torque_nm)
+        got_l, got_r = mm.pwm_to_wheel_torques(pwm, w, params, back_emf=False)
+        for want, got, p in ((want_l, got_l, pwm[0]), (want_r, got_r, pwm[1])):
+            assert abs(got - want) <= step / 4 + 1e-12 or (p == 0 and abs(want) < step / 2)
+        total, yaw = mm.pwm_to_torques(pwm, w, params, back_emf=False)
+        assert total == mm.pwm_to_torque(pwm, w, params, back_emf=False)
+        assert yaw == pytest.approx(got_r - got_l)
+
+
+def test_zero_yaw_torque_is_the_equal_split_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    for comp in (False, True):
+        params = mm.MotorParams(back_emf_compensation=comp)
+        for tau in rng.uniform(-3.0, 3.0, 500):
+            w = (float(rng.uniform(-15, 15)), float(rng.uniform(-15, 15)))
+            per = float(tau) / 2
+            old = tuple(mm.duty_to_pwm(mm.torque_to_duty(per, v, params), params) for v in w)
+            assert mm.torques_to_pwm(float(tau), 0.0, w, params) == old
+            assert mm.torque_to_pwm(float(tau), w, params) == old
+
+
+def test_each_wheel_uses_its_own_speed_on_the_board() -> None:
+    params = mm.MotorParams()
+    # Same PWM, the right wheel spinning forward faster: less torque there (back-EMF).
+    left, right = mm.pwm_to_wheel_torques((150, 150), (0.0, 10.0), params)
+    assert right < left
+    total, yaw = mm.pwm_to_torques((150, 150), (0.0, 10.0), params)
+    assert total == pytest.approx(left + right) and yaw == pytest.approx(right - left) and yaw < 0

@@ -118,6 +118,16 @@ def start_board(env: Env, scenario: Any = None, **kwargs: Any) -> SimBoard:
     return board.start()
 
 
+def command_probe(env: Env) -> tuple[Node, list[Imu], Any]:
+    """A probe node listening to imu/data_raw (5 samples in) with a wheel_torque_cmd publisher."""
+    probe = env.add(Node('probe', context=env.context))
+    imus: list[Imu] = []
+    probe.create_subscription(Imu, 'imu/data_raw', imus.append, qos_profile_sensor_data)
+    cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
+    assert env.spin_until(lambda: len(imus) >= 5, 10.0)
+    return probe, imus, cmd
+
+
 def test_interface_scaling_and_torque_map(env: Env) -> None:
     board = start_board(env, release_after=10**9)  # held at the initial state: a still sample
     # Host watchdog 1 s: a board thread starved for 0.1 s must not see its stop frame first.
@@ -175,6 +185,34 @@ def test_interface_scaling_and_torque_map(env: Env) -> None:
     assert stopped['stale_command_stops'] == 1
     assert (stopped['last_pwm_left'], stopped['last_pwm_right']) == (0, 0)
     assert stats['crc_errors'] == 0 and stats['dropped_seq'] == 0
+
+
+def test_yaw_torque_splits_the_pwm_and_non_finite_is_rejected(env: Env) -> None:
+    board = start_board(env, release_after=10**9)  # held: wheel speeds 0, a still sample
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, command_timeout_s=1.0, hold_after_s=0.0)))
+    probe, imus, cmd = command_probe(env)
+    arm(env, probe, bridge)
+    msg = WrenchStamped()
+    for bad in (math.nan, math.inf):
+        msg.header = imus[-1].header
+        msg.wrench.torque.y, msg.wrench.torque.z = 0.5, bad
+        cmd.publish(msg)
+    assert env.spin_until(lambda: bridge.link_statistics()['non_finite_commands'] == 2, 5.0)
+    assert board.stats.pwm_frames == 0 and bridge.link_statistics()['commands'] == 0
+    # torque.z = tau_R - tau_L: the right wheel gets more PWM (a left turn).
+    before = board.stats.pwm_frames
+    msg.header = imus[-1].header
+    msg.wrench.torque.y, msg.wrench.torque.z = 0.5, 0.4
+    cmd.publish(msg)
+    assert env.spin_until(lambda: board.stats.pwm_frames > before, 5.0)
+    params = motor_map.MotorParams()
+    assert board.pwm == motor_map.torques_to_pwm(0.5, 0.4, (0.0, 0.0), params)
+    assert board.pwm[1] > board.pwm[0] > 0
+    total, yaw = motor_map.pwm_to_torques(board.pwm, (0.0, 0.0), board.motor, False)
+    assert total == pytest.approx(0.5, abs=2.0 / 235) and yaw == pytest.approx(0.4, abs=2.0 / 235)
+    stats = bridge.link_statistics()
+    assert (stats['last_pwm_left'], stats['last_pwm_right']) == board.pwm
 
 
 def test_estop_topic_and_service_disarm(env: Env) -> None:
@@ -293,11 +331,7 @@ def test_shutdown_sends_stop(env: Env) -> None:
     board = start_board(env, release_after=10**9)
     bridge = SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(board))
     env.executor.add_node(bridge)
-    probe = env.add(Node('probe', context=env.context))
-    imus: list[Imu] = []
-    probe.create_subscription(Imu, 'imu/data_raw', imus.append, qos_profile_sensor_data)
-    cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
-    assert env.spin_until(lambda: len(imus) >= 5, 10.0)
+    probe, imus, cmd = command_probe(env)
     arm(env, probe, bridge)
     msg = WrenchStamped()
     msg.header = imus[-1].header

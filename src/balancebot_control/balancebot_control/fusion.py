@@ -4,11 +4,24 @@
 (Table 1). When the measured tilt leaves ``+-fall_cutoff`` (rad) the command is cut to 0 and the
 fusion latches ``fallen`` until :meth:`TorqueFusion.reset`; the robot is treated as fallen and
 the motors are released (as the firmware would do).
+
+Yaw (issue #13): the differential torque ``dtau = tau_R - tau_L`` (N*m, + turns left) of the drive
+node travels beside the total. :meth:`TorqueFusion.yaw_torque` clamps it with
+:func:`balancebot_control.drive.limit_yaw_torque` to the headroom the fused total leaves (no wheel
+beyond ``torque_limit / 2``), and it is 0 once fallen. :class:`NewestYawTorque` holds the newest
+commands by stamp: for sample ``k`` it gives the newest one stamped at or before ``k`` and younger
+than ``max_age_s`` in stamp time (else 0).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
+
+from balancebot_control.drive import limit_yaw_torque
+
+#: Default age (stamp time, s) beyond which a yaw-torque command is stale (the drive rule).
+YAW_MAX_AGE_S = 0.5
 
 
 class FusionError(ValueError):
@@ -69,3 +82,56 @@ class TorqueFusion:
         u = lim if u > lim else -lim if u < -lim else u
         self.last_u = u
         return u
+
+    def yaw_torque(self, total_nm: float, yaw_nm: float) -> float:
+        """Yaw torque beside the fused ``total_nm``: clamped to its headroom, 0 when fallen."""
+        if self.fallen:
+            return 0.0
+        return limit_yaw_torque(total_nm, yaw_nm, self.torque_limit_nm)
+
+
+class NewestYawTorque:
+    """The newest yaw-torque command for a sample, by stamp (pure Python, no ROS).
+
+    ``offer(stamp_ns, dtau)`` stores a command; ``at(key_ns)`` returns the newest command stamped
+    at or before ``key_ns`` if ``key_ns - stamp < max_age_s``, else 0.0. Stamps are the sample
+    stamps the drive node answers, so the age is measured in sample time: the same in lockstep
+    (deterministic, no wall clock) and in realtime (a drive node that stopped answering goes
+    stale after ``max_age_s`` of samples). A stamp older than the newest one stored means the
+    episode restarted: everything is forgotten first.
+    """
+
+    def __init__(self, max_age_s: float = YAW_MAX_AGE_S, size: int = 64) -> None:
+        self.set_max_age(max_age_s)
+        self._cmds: deque[tuple[int, float]] = deque(maxlen=int(size))
+
+    def set_max_age(self, max_age_s: float) -> None:
+        """Age beyond which a command is stale, s (> 0)."""
+        v = float(max_age_s)
+        if not (math.isfinite(v) and v > 0.0):
+            msg = f'yaw torque max_age_s must be finite and > 0, got {max_age_s!r}'
+            raise FusionError(msg)
+        self.max_age_ns = round(v * 1e9)
+
+    def reset(self) -> None:
+        """Forget every command (a new episode)."""
+        self._cmds.clear()
+
+    def offer(self, stamp_ns: int, yaw_nm: float) -> None:
+        """Store the command stamped ``stamp_ns`` (a finite torque, N*m)."""
+        v = float(yaw_nm)
+        if not math.isfinite(v):
+            msg = f'yaw torque must be finite, got {yaw_nm!r}'
+            raise FusionError(msg)
+        if self._cmds and stamp_ns < self._cmds[-1][0]:
+            self._cmds.clear()   # time went backwards: the episode restarted
+        if self._cmds and stamp_ns == self._cmds[-1][0]:
+            self._cmds.pop()     # a repeat of the newest stamp replaces it
+        self._cmds.append((int(stamp_ns), v))
+
+    def at(self, key_ns: int) -> float:
+        """Yaw torque for the sample stamped ``key_ns``, N*m (0.0 when none is fresh)."""
+        for stamp, value in reversed(self._cmds):
+            if stamp <= key_ns:
+                return value if key_ns - stamp < self.max_age_ns else 0.0
+        return 0.0

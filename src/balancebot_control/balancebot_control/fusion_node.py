@@ -8,6 +8,21 @@ clock), zero torque is published for it (a branch died or lags); ``~/reset`` cle
 ``/diagnostics`` (1 s, and at once when the latch trips): ERROR while the fall latch holds, WARN
 when stale-input cutoffs or skipped non-finite inputs happened in the last period, else OK; values
 = fall latch, counts of commands, cutoffs and skipped inputs, the last command's stamp.
+
+Yaw (issue #13): ``yaw_torque_cmd`` (geometry_msgs/WrenchStamped, reliable, torque.z = yaw torque
+``tau_R - tau_L`` N*m from the drive node, stamped with the sample it answers). By default it is
+NOT paired: the command for sample k uses the newest yaw torque stamped at or before k that is
+younger than ``yaw_max_age_s`` in stamp (sample) time, else 0 (``fusion.NewestYawTorque``; stamp
+time, not arrival time, so lockstep runs need no wall clock, and a drive node that stops answering
+goes stale after 0.5 s of samples in both modes). Unpaired, the yaw torque of sample k can miss
+the command of sample k by one sample when the drive node answers after the branches (a race; the
+total is unaffected). ``yaw_paired: true`` makes ``yaw_torque_cmd`` a fourth paired input instead
+(deterministic lockstep runs with a drive node; a missing one then trips the stale-input cutoff).
+Either way it is clamped to the headroom the fused total leaves (``drive.limit_yaw_torque`` with
+``torque_limit_nm``: no wheel beyond half the limit) and sent in torque.z of ``wheel_torque_cmd``;
+0 when fallen and in the stale-input cutoff. Without a drive node torque.z is 0 and everything
+is as before. A non-finite torque.z is skipped (throttled warning, counted in ``skipped_inputs``
+and ``skipped_yaw_inputs``).
 """
 
 from __future__ import annotations
@@ -23,7 +38,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
-from balancebot_control.fusion import FusionError, TorqueFusion
+from balancebot_control.fusion import YAW_MAX_AGE_S, FusionError, NewestYawTorque, TorqueFusion
 from balancebot_control.learning import ALPHA
 from balancebot_control.ros_conversions import (
     PairedInputs,
@@ -37,6 +52,7 @@ from balancebot_control.ros_conversions import (
     stamp_key,
     steady_clock,
     wrench_torque,
+    wrench_yaw_torque,
 )
 from balancebot_node_helpers import diagnostics
 
@@ -60,6 +76,14 @@ class FusionNode(NumericParametersMixin, Node):
         self.declare_parameter('stale_timeout_s', 0.1, float_descriptor(
             'Publish zero torque for a sample whose inputs stay incomplete this long (wall '
             'clock), s.', 0.001, 600.0))
+        self.declare_parameter('yaw_max_age_s', YAW_MAX_AGE_S, float_descriptor(
+            'A yaw_torque_cmd older than this (stamp time, against the sample stamp) is stale: '
+            'torque.z 0 until a fresh one arrives, s.', 0.001, 60.0))
+        self.declare_parameter('yaw_paired', False, descriptor(
+            'Pair yaw_torque_cmd by stamp like u_theta/u_x (deterministic lockstep with a drive '
+            'node); false: the newest fresh one, 0 without a drive node.', read_only=True))
+        self.yaw = NewestYawTorque(float(self.get_parameter('yaw_max_age_s').value))
+        self.yaw_paired = bool(self.get_parameter('yaw_paired').value)
         self.core = TorqueFusion(float(self.get_parameter('alpha').value),
                                  float(self.get_parameter('torque_limit_nm').value),
                                  math.radians(float(self.get_parameter('fall_cutoff_deg').value)))
@@ -67,16 +91,20 @@ class FusionNode(NumericParametersMixin, Node):
         self.stale_cutoffs = 0
         self.skipped_inputs = 0
         self.commands = 0
+        self.yaw_commands = 0
+        self.skipped_yaw_inputs = 0
         self._reported = (0, 0)
         self._pub = self.create_publisher(WrenchStamped, 'wheel_torque_cmd', command_qos())
-        self._pairs = PairedInputs(('u_theta', 'u_x', 'imu'), self._compute, self._publish,
-                                   self._warn, on_restart=self.core.reset)
+        slots = ('u_theta', 'u_x', 'imu') + (('yaw',) if self.yaw_paired else ())
+        self._pairs = PairedInputs(slots, self._compute, self._publish,
+                                   self._warn, on_restart=self._restart)
         qos = command_qos()
         self._subs = [
             self.create_subscription(WrenchStamped, 'u_theta',
                                      lambda m: self._on_u('u_theta', m), qos),
             self.create_subscription(WrenchStamped, 'u_x', lambda m: self._on_u('u_x', m), qos),
             self.create_subscription(Imu, 'imu/data', self._on_imu, qos_profile_sensor_data),
+            self.create_subscription(WrenchStamped, 'yaw_torque_cmd', self._on_yaw, qos),
         ]
         self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
         period = min(0.05, 0.5 * float(self.get_parameter('stale_timeout_s').value))
@@ -86,6 +114,11 @@ class FusionNode(NumericParametersMixin, Node):
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         values = {p.name: p.value for p in params}
+        if 'yaw_max_age_s' in values:
+            try:
+                NewestYawTorque(float(values['yaw_max_age_s']))
+            except (FusionError, TypeError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
         try:
             probe = TorqueFusion(
                 float(values.get('alpha', self.core.alpha)),
@@ -97,7 +130,13 @@ class FusionNode(NumericParametersMixin, Node):
         self.core.set_alpha(probe.alpha)
         self.core.set_torque_limit(probe.torque_limit_nm)
         self.core.set_fall_cutoff(probe.fall_cutoff_rad)
+        if 'yaw_max_age_s' in values:
+            self.yaw.set_max_age(float(values['yaw_max_age_s']))
         return SetParametersResult(successful=True)
+
+    def _restart(self) -> None:
+        self.core.reset()
+        self.yaw.reset()
 
     def _warn(self, text: str) -> None:
         self.get_logger().warning(text, throttle_duration_sec=1.0)
@@ -114,7 +153,9 @@ class FusionNode(NumericParametersMixin, Node):
         last = self._pairs.last_key
         values = {'fall_latched': self.core.fallen, 'commands': self.commands,
                   'stale_cutoffs': self.stale_cutoffs, 'skipped_inputs': self.skipped_inputs,
-                  'last_command_stamp_s': None if last is None else last * 1e-9}
+                  'last_command_stamp_s': None if last is None else last * 1e-9,
+                  'yaw_commands': self.yaw_commands,
+                  'skipped_yaw_inputs': self.skipped_yaw_inputs}
         if self.core.fallen:
             return (diagnostics.ERROR, 'fall latch: zero torque until ~/reset or a new episode',
                     values)
@@ -131,6 +172,19 @@ class FusionNode(NumericParametersMixin, Node):
             return
         self._pairs.offer(slot, stamp_key(msg.header), u)
 
+    def _on_yaw(self, msg: WrenchStamped) -> None:
+        dtau = wrench_yaw_torque(msg)
+        if not math.isfinite(dtau):
+            self.skipped_inputs += 1
+            self.skipped_yaw_inputs += 1
+            self._warn(f'yaw_torque_cmd: non-finite torque.z {dtau!r} skipped')
+            return
+        self.yaw_commands += 1
+        if self.yaw_paired:
+            self._pairs.offer('yaw', stamp_key(msg.header), dtau)
+        else:
+            self.yaw.offer(stamp_key(msg.header), dtau)
+
     def _on_imu(self, msg: Imu) -> None:
         # A non-finite tilt is not skipped: the core treats it as a fall (latched zero torque).
         self._pairs.offer('imu', stamp_key(msg.header), imu_pitch(msg)[0])
@@ -143,7 +197,8 @@ class FusionNode(NumericParametersMixin, Node):
                 f'|theta| = {math.degrees(abs(parts["imu"])):.1f} deg beyond the fall cutoff: '
                 'torque cut to zero until ~/reset')
             self.diagnostics.publish_update()
-        return make_wrench(key, u)
+        dtau = parts['yaw'] if self.yaw_paired else self.yaw.at(key)
+        return make_wrench(key, u, torque_z=self.core.yaw_torque(u, dtau))
 
     def _on_stale_check(self) -> None:
         if self._pairs.first_key is None:
@@ -160,7 +215,7 @@ class FusionNode(NumericParametersMixin, Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         del request
-        self.core.reset()
+        self._restart()
         self._pairs.reset()
         response.success = True
         response.message = 'fusion reset (fall latch cleared)'

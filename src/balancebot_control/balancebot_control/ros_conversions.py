@@ -162,14 +162,25 @@ def wrench_torque(msg: Any) -> float:
     return float(msg.wrench.torque.y)
 
 
-def make_wrench(t_ns: int, torque_y: float, frame_id: str = BASE_FRAME) -> Any:
-    """Build a ``geometry_msgs/WrenchStamped`` with torque.y and the given stamp."""
+def wrench_yaw_torque(msg: Any) -> float:
+    """``geometry_msgs/WrenchStamped`` -> torque.z, the yaw torque ``tau_R - tau_L`` (N*m)."""
+    return float(msg.wrench.torque.z)
+
+
+def make_wrench(t_ns: int, torque_y: float, frame_id: str = BASE_FRAME, *,
+                torque_z: float = 0.0) -> Any:
+    """Build a ``geometry_msgs/WrenchStamped`` with torque.y (total), torque.z (yaw), a stamp.
+
+    The wheel command convention (docs/hardware.md): torque.y = total wheel torque
+    ``tau_L + tau_R``, torque.z = yaw torque ``tau_R - tau_L`` (N*m, + turns left).
+    """
     from geometry_msgs.msg import WrenchStamped
 
     out = WrenchStamped()
     set_stamp(out.header, t_ns)
     out.header.frame_id = frame_id
     out.wrench.torque.y = float(torque_y)
+    out.wrench.torque.z = float(torque_z)
     return out
 
 
