@@ -6,7 +6,8 @@ row reproduces the scalar trajectory to floating-point rounding (bit-identical o
 tested to 1e-9 in test_sim_batch.py). Timeline, noise injection, actuator, disturbances and
 sensor models are those of :mod:`balancebot_sim.simulator` (docs/model.md); rows may differ in
 every scenario field (plant, actuator, noise, sensors, disturbances, initial state, duration,
-sample time, RK4 sub-steps).
+sample time, RK4 sub-steps). The batch engine is planar: it has no yaw (no differential torque)
+and refuses a scenario with a ``drive`` profile (use the scalar engine).
 
 Noise streams: each row owns ``default_rng(seed)`` and draws exactly what the scalar simulator
 draws, in the same order: at reset ONE ``standard_normal(n_bias + n_gust + 6)``, then per step
@@ -138,6 +139,11 @@ class BatchSimulator:
         if block_steps < 1:
             msg = f'block_steps must be >= 1, got {block_steps!r}'
             raise BatchSimulatorError(msg)
+        for b, sc in enumerate(scenarios):
+            if sc.drive:
+                msg = (f'BatchSimulator: scenario {sc.name!r} (row {b}) has a drive profile; '
+                       'the batch engine does not model yaw, use --engine scalar')
+                raise BatchSimulatorError(msg)
         self.full_sensors = bool(full_sensors)
         self._block_steps = int(block_steps)
         self.scenarios = list(scenarios)

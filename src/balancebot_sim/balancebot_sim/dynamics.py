@@ -4,6 +4,10 @@ State ``s = [x, x_dot, theta, theta_dot]`` (m, m/s, rad, rad/s), REP-103 axes: `
 ``theta`` = pitch about +y (positive = body top leaning forward). The derivation (Euler-Lagrange,
 which Table 2 masses go where, where the motor torque acts) is in ``docs/model.md``.
 
+The yaw ``psi`` (about +z, positive = turning left) is a decoupled extra degree of freedom driven
+by the differential wheel torque ``dtau = tau_R - tau_L`` (:func:`yaw_propagate`); the sagittal
+model does not see it (docs/model.md, "Yaw").
+
 Everything here broadcasts over leading batch dimensions: ``state`` may be ``(4,)`` or
 ``(..., 4)`` and ``u`` a scalar or an array of the batch shape, so the tuner can integrate many
 episodes at once.
@@ -46,6 +50,10 @@ class PlantParams:
     wheel_inertia_kgm2 : J_w of ONE wheel about its axle; None means Table 2's M_w r^2 / 2.
     damping_x_nspm : D_x, viscous translational damping (rolling resistance), N*s/m.
     damping_theta_nmspr : D_theta, viscous damping on the body rate, N*m*s/rad.
+    yaw_inertia_kgm2 : I_psi, total yaw inertia about the vertical axis through the axle midpoint,
+        kg*m^2; None derives it from the Table 2 geometry (:attr:`yaw_inertia_total`).
+    damping_yaw_nmspr : D_psi, viscous yaw damping, N*m*s/rad; None derives it from the rolling
+        resistance, ``D_x D^2 / 4`` (:attr:`yaw_damping`).
 
     """
 
@@ -60,6 +68,8 @@ class PlantParams:
     wheel_inertia_kgm2: float | None = None
     damping_x_nspm: float = 0.05
     damping_theta_nmspr: float = 0.002
+    yaw_inertia_kgm2: float | None = None
+    damping_yaw_nmspr: float | None = None
 
     def __post_init__(self) -> None:
         positive = ('body_mass_kg', 'com_distance_m', 'wheel_radius_m', 'gravity_mps2')
@@ -78,6 +88,20 @@ class PlantParams:
         if self.wheel_inertia_kgm2 is not None and not self.wheel_inertia_kgm2 >= 0.0:
             msg = ('plant parameter wheel_inertia_kgm2 must be >= 0, got '
                    f'{self.wheel_inertia_kgm2!r}')
+            raise PlantParamsError(msg)
+        if self.yaw_inertia_kgm2 is not None and not (
+                np.isfinite(self.yaw_inertia_kgm2) and self.yaw_inertia_kgm2 > 0.0):
+            msg = ('plant parameter yaw_inertia_kgm2 must be finite and > 0, got '
+                   f'{self.yaw_inertia_kgm2!r}')
+            raise PlantParamsError(msg)
+        if self.damping_yaw_nmspr is not None and not (
+                np.isfinite(self.damping_yaw_nmspr) and self.damping_yaw_nmspr >= 0.0):
+            msg = ('plant parameter damping_yaw_nmspr must be finite and >= 0, got '
+                   f'{self.damping_yaw_nmspr!r}')
+            raise PlantParamsError(msg)
+        if not self.yaw_inertia_total > 0.0:
+            msg = ('plant yaw inertia from the geometry is 0 (no wheel base and no wheel mass): '
+                   'set plant parameter yaw_inertia_kgm2')
             raise PlantParamsError(msg)
 
     @cached_property
@@ -102,6 +126,44 @@ class PlantParams:
     def body_inertia_axle(self) -> float:
         """Body inertia about the axle c = J_B + M_p l^2, kg*m^2 (Table 2's J_p when J_B = 0)."""
         return self.body_inertia_com_kgm2 + self.body_mass_kg * self.com_distance_m**2
+
+    @cached_property
+    def yaw_torque_gain(self) -> float:
+        """Yaw moment per N*m of differential wheel torque, ``D / (2 r)`` (1.75 for Table 2).
+
+        Also the factor between the yaw rate and each wheel's extra spin: the right wheel turns
+        ``+psi_dot D / (2 r)`` faster than the axle midpoint's rolling rate, the left one slower.
+        """
+        return self.wheel_base_m / (2.0 * self.wheel_radius_m)
+
+    @cached_property
+    def yaw_inertia_total(self) -> float:
+        """I_psi about the vertical axis through the axle midpoint, kg*m^2 (docs/model.md, "Yaw").
+
+        ``yaw_inertia_kgm2`` if given, else from the Table 2 geometry (5.34e-3 for Table 2):
+        chassis and body as one slab of width D across the axle, ``(M_c + M_p) D^2 / 12``; each
+        wheel a disc at ``D / 2``, ``M_w (D/2)^2 + M_w r^2 / 4``; and the wheels' differential
+        spin, ``2 J_w (D / (2 r))^2``. The tilted body's ``M_p l^2 sin^2 theta`` is neglected.
+        """
+        if self.yaw_inertia_kgm2 is not None:
+            return self.yaw_inertia_kgm2
+        d = self.wheel_base_m
+        m_w = self.wheel_mass_kg
+        slab = (self.chassis_mass_kg + self.body_mass_kg) * d * d / 12.0
+        wheels = 2.0 * (m_w * 0.25 * d * d + 0.25 * m_w * self.wheel_radius_m**2)
+        spin = 2.0 * self.wheel_inertia * self.yaw_torque_gain**2
+        return slab + wheels + spin
+
+    @cached_property
+    def yaw_damping(self) -> float:
+        """D_psi, N*m*s/rad: ``damping_yaw_nmspr`` or the rolling resistance ``D_x D^2 / 4``.
+
+        D_x split over the two wheels, each moving at ``+-psi_dot D / 2``: a moment
+        ``2 (D_x / 2) (D / 2)^2 psi_dot`` (2.45e-4 N*m*s/rad for the defaults).
+        """
+        if self.damping_yaw_nmspr is not None:
+            return self.damping_yaw_nmspr
+        return 0.25 * self.damping_x_nspm * self.wheel_base_m**2
 
 
 def _accelerations(params: PlantParams, x_dot, theta, theta_dot, u,  # noqa: PLR0917
@@ -251,6 +313,42 @@ def rk4_step(state: ArrayLike, u: ArrayLike, params: PlantParams,  # noqa: PLR09
         k4 = dynamics(ti + h, s + h * k3, u, params, body_torque, body_force)
         s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return s
+
+
+def yaw_acceleration(yaw_rate_radps: float, yaw_torque_nm: float,
+                     params: PlantParams) -> float:
+    """``psi_ddot = (D/(2r) dtau - D_psi psi_dot) / I_psi``, rad/s^2 (docs/model.md, "Yaw")."""
+    return ((params.yaw_torque_gain * yaw_torque_nm - params.yaw_damping * yaw_rate_radps)
+            / params.yaw_inertia_total)
+
+
+def _phi2(z: float) -> float:
+    """``(z - 1 + exp(-z)) / z^2`` = sum_n (-z)^n / (n + 2)!, accurate also for small z."""
+    if abs(z) < 0.5:  # series; 18 terms: the remainder is below 1e-16 relative
+        term = total = 0.5
+        for n in range(1, 18):
+            term *= -z / (n + 2)
+            total += term
+        return total
+    return (z + math.expm1(-z)) / (z * z)
+
+
+def yaw_propagate(yaw_rad: float, yaw_rate_radps: float, yaw_torque_nm: float,
+                  params: PlantParams, t_s: float) -> tuple[float, float]:
+    """Exact ``(psi, psi_dot)`` after ``t_s`` seconds with the differential torque held (ZOH).
+
+    ``I psi_dd = k dtau - c psi_d`` with ``a = c / I``, ``b = k dtau / I``:
+    ``psi_d(t) = psi_d0 + (b - a psi_d0) t (1 - e^{-a t}) / (a t)`` and
+    ``psi(t) = psi0 + psi_d0 t + (b - a psi_d0) t^2 phi2(a t)``, exact also for ``a = 0``.
+    """
+    inertia = params.yaw_inertia_total
+    a = params.yaw_damping / inertia
+    b = params.yaw_torque_gain * yaw_torque_nm / inertia
+    z = a * t_s
+    e1 = t_s if z == 0.0 else -t_s * math.expm1(-z) / z
+    drive = b - a * yaw_rate_radps
+    return (yaw_rad + yaw_rate_radps * t_s + drive * t_s * t_s * _phi2(z),
+            yaw_rate_radps + drive * e1)
 
 
 def total_energy(state: ArrayLike, params: PlantParams) -> NDArray[np.float64]:

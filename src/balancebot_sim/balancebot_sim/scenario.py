@@ -1,4 +1,4 @@
-"""Scenario description: initial state, plant, actuator, noise, sensors, disturbances (YAML).
+"""Scenario: initial state, plant, actuator, noise, sensors, disturbances, drive profile (YAML).
 
 CONTRACT (field names are used by the runner, the plant node, the tuner and the HIL board; keep
 them): see the dataclasses below. ``load_scenario(name_or_path, overrides)`` merges a partial
@@ -147,6 +147,20 @@ PAPER_IMPULSE = Disturbance(t_s=2.0, duration_s=0.02, torque_nm=3.0)
 
 
 @dataclass(frozen=True)
+class DriveCommand:
+    """One step of a scripted drive (a cmd_vel played by time; issue #13).
+
+    t_s : the command holds from this time on (until the next command), s, >= 0.
+    speed_mps : forward-speed set-point, m/s, ``|v| <= 2``.
+    yaw_rate_dps : yaw-rate set-point, deg/s (positive turns left, +z, REP-103), ``|r| <= 360``.
+    """
+
+    t_s: float
+    speed_mps: float = 0.0
+    yaw_rate_dps: float = 0.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One episode's complete description; same scenario + same seed => same trajectory."""
 
@@ -164,11 +178,31 @@ class Scenario:
     x_ref_m: float = 0.0
     theta_ref_deg: float = 0.0
     sensors: SensorParams = field(default_factory=SensorParams)
+    # Scripted drive profile (t_s strictly increasing); empty: no driving (the paper scenarios).
+    drive: tuple[DriveCommand, ...] = ()
 
     @property
     def steps(self) -> int:
         """Number of control periods in the episode."""
         return round(self.duration_s / self.sample_time_s)
+
+    @property
+    def drive_change_times(self) -> tuple[float, ...]:
+        """The ``t_s`` of every drive command, s (empty without a drive profile)."""
+        return tuple(c.t_s for c in self.drive)
+
+    def drive_command_at(self, t_s: float) -> tuple[float, float]:
+        """``(speed_mps, yaw_rate_radps)`` commanded at ``t_s``, m/s and rad/s.
+
+        The last command with ``c.t_s <= t_s``; ``(0.0, 0.0)`` before the first command or
+        without a profile.
+        """
+        speed = yaw_rate = 0.0
+        for c in self.drive:
+            if c.t_s > t_s:
+                break
+            speed, yaw_rate = c.speed_mps, math.radians(c.yaw_rate_dps)
+        return speed, yaw_rate
 
 
 # --------------------------------------------------------------------------- validation
@@ -194,6 +228,8 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     'plant.wheel_inertia_kgm2': (0.0, _INF, True, False),
     'plant.damping_x_nspm': (0.0, _INF, True, False),
     'plant.damping_theta_nmspr': (0.0, _INF, True, False),
+    'plant.yaw_inertia_kgm2': (0.0, _INF, False, False),
+    'plant.damping_yaw_nmspr': (0.0, _INF, True, False),
     'actuator.torque_limit_nm': (0.0, _INF, False, False),
     'actuator.dead_zone_nm': (0.0, _INF, True, False),
     'actuator.supply_voltage_v': (0.0, _INF, False, False),
@@ -212,6 +248,9 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     'disturbances.duration_s': (0.0, _INF, False, True),  # inf: until the end of the episode
     'disturbances.gust_std_n': (0.0, _INF, True, False),
     'disturbances.gust_time_constant_s': (0.0, _INF, False, False),
+    'drive.t_s': (0.0, _INF, True, False),
+    'drive.speed_mps': (-2.0, 2.0, True, True),
+    'drive.yaw_rate_dps': (-360.0, 360.0, True, True),
 }
 _CHOICES: dict[str, tuple[Any, ...]] = {
     'sensors.accel_range_g': ACCEL_RANGES_G,
@@ -341,6 +380,12 @@ def _check_cross(cls: type, values: dict[str, Any], prefix: str) -> None:
             msg = (f'scenario key {prefix}duration_s: {values["duration_s"]!r} is shorter '
                    f'than one {prefix}sample_time_s')
             raise ScenarioError(msg)
+        drive = values['drive']
+        for i in range(1, len(drive)):
+            if not drive[i].t_s > drive[i - 1].t_s:
+                msg = (f'scenario key {prefix}drive.{i}.t_s: {drive[i].t_s!r} must be after '
+                       f'{prefix}drive.{i - 1}.t_s {drive[i - 1].t_s!r} (strictly increasing)')
+                raise ScenarioError(msg)
     if cls is SensorParams and values['gyro_bias_dps'] is not None \
             and abs(values['gyro_bias_dps']) >= values['gyro_range_dps']:
         msg = (f'scenario key {prefix}gyro_bias_dps: {values["gyro_bias_dps"]!r} exceeds '

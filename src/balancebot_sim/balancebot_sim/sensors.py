@@ -17,8 +17,17 @@ the full-scale ranges (LSB per g / per deg/s from the MPU-6000/6050 datasheet) a
 
 Encoders: the wheel angle RELATIVE TO THE BODY, ``phi_rel = x / r - theta`` (the motors are on the
 body), referenced so that ``phi_rel = 0`` at ``x = 0, theta = 0``; counts = floor(phi_rel cpr /
-2 pi); velocity = finite difference of the quantized angle over Ts. Both wheels read the same in
-this planar model (left, right), with forward rotation positive on both.
+2 pi); velocity = finite difference of the quantized angle over Ts. Both wheels read the same
+while the yaw is 0 (left, right), with forward rotation positive on both.
+
+Yaw ``psi`` (about the world +z, positive = turning left; docs/model.md, "Yaw"): the wheels split
+by the yaw before quantization, ``left = phi_rel - psi D / (2 r)``, ``right = phi_rel + psi D /
+(2 r)``; the gyro reads the body angular velocity ``(-psi_dot sin t, theta_dot, psi_dot cos t)``;
+the accelerometer adds the turn's kinematics at the mount point, body y
+``x_dot psi_dot + 2 h psi_dot theta_dot cos t + h psi_ddot sin t`` (centripetal, Coriolis,
+tangential) and ``-psi_dot^2 h sin t`` along the heading (body x: ``cos t`` of it, body z:
+``sin t``). With ``psi = psi_dot = psi_ddot = 0`` none of these terms is evaluated, so the
+planar samples are bit-identical.
 Without encoders (``sensors.encoders`` false, the paper's prototype) the wheel angles and
 velocities are NaN (no measurement) and the counts 0; the IMU channels are unchanged and the
 random draws are the same (the encoders draw none).
@@ -57,7 +66,7 @@ class SensorSample:
     gyro_radps : MPU6050 gyro (pitch rate is index 1, about +y), bias and noise included.
     accel_raw, gyro_raw : the same as int16 counts at the configured full-scale ranges.
     wheel_angle_rad : encoder angles (left, right) of the wheels RELATIVE TO THE BODY, quantized
-        (``x / r - theta``, zero at x = 0, theta = 0).
+        (``x / r - theta -+ psi D / (2 r)``, zero at x = 0, theta = 0, psi = 0).
     wheel_velocity_rad_s : encoder-derived velocities (finite difference over Ts; 0 at sample 0).
     encoder_counts : raw encoder counts (left, right).
     """
@@ -112,7 +121,7 @@ class SensorModel:
         self.gyro_std_radps = noise.sensor_std
         self.accel_std_mps2 = noise.sensor_std * plant.gravity_mps2
         self.gyro_bias_radps = (0.0, 0.0, 0.0)
-        self._prev_angle: float | None = None
+        self._prev_angle: tuple[float, float] | None = None  # (left, right)
 
     @property
     def n_reset_normals(self) -> int:
@@ -132,52 +141,84 @@ class SensorModel:
         self._prev_angle = None
 
     def measure(self, t_s: float, state: Sequence[float], x_ddot: float, theta_ddot: float,
-                normals: Sequence[float]) -> SensorSample:
+                normals: Sequence[float], *, yaw_rad: float = 0.0, yaw_rate_radps: float = 0.0,
+                yaw_accel_radps2: float = 0.0) -> SensorSample:
         """Sample the sensors at ``t_s`` for the true ``state`` and accelerations (SensorSample).
 
         ``normals``: 6 standard normals (gyro x, y, z, accel x, y, z) scaled here by
-        ``noise.sensor_std`` (rad/s) and ``noise.sensor_std * g`` (m/s^2).
+        ``noise.sensor_std`` (rad/s) and ``noise.sensor_std * g`` (m/s^2). ``yaw_*``: the true
+        yaw, its rate and acceleration (module doc; all 0 in the planar model).
         """
         if len(normals) != N_SAMPLE_NORMALS:
             msg = f'sensor measure needs {N_SAMPLE_NORMALS} normals, got {len(normals)}'
             raise SensorError(msg)
-        x, _, theta, theta_dot = (float(v) for v in state)
+        x, x_dot, theta, theta_dot = (float(v) for v in state)
         p = self.params
         plant = self.plant
         fx, fy, fz = specific_force_body(theta, theta_dot, x_ddot, theta_ddot,
                                          height_m=p.imu_height_m,
                                          gravity_mps2=plant.gravity_mps2)
+        wx = wz = 0.0
+        turning = yaw_rate_radps != 0.0 or yaw_accel_radps2 != 0.0
+        if turning:
+            fx, fy, fz, wx, wz = _add_yaw_kinematics(
+                (fx, fy, fz), theta, x_dot, theta_dot, float(yaw_rate_radps),
+                float(yaw_accel_radps2), p.imu_height_m)
         sa = self.accel_std_mps2
         sg = self.gyro_std_radps
         b = self.gyro_bias_radps
         accel = (fx + sa * normals[3], fy + sa * normals[4], fz + sa * normals[5])
-        gyro = (b[0] + sg * normals[0], theta_dot + b[1] + sg * normals[1],
-                b[2] + sg * normals[2])
+        if turning:
+            gyro = (wx + b[0] + sg * normals[0], theta_dot + b[1] + sg * normals[1],
+                    wz + b[2] + sg * normals[2])
+        else:
+            gyro = (b[0] + sg * normals[0], theta_dot + b[1] + sg * normals[1],
+                    b[2] + sg * normals[2])
         ka = self.accel_lsb_per_mps2
         kg = self.gyro_lsb_per_radps
         accel_raw = [quantize_int16(v, ka) for v in accel]
         gyro_raw = [quantize_int16(v, kg) for v in gyro]
         phi_rel = x / plant.wheel_radius_m - theta
-        count = encoder_counts(phi_rel, p.encoder_counts_per_rev)
+        if yaw_rad == 0.0:
+            phis: tuple[float, ...] = (phi_rel,)
+        else:
+            split = float(yaw_rad) * plant.yaw_torque_gain
+            phis = (phi_rel - split, phi_rel + split)
+        counts = [encoder_counts(phi, p.encoder_counts_per_rev) for phi in phis]
         if p.quantize:
             accel_out = [r / ka for r in accel_raw]
             gyro_out = [r / kg for r in gyro_raw]
-            angle = count * self.counts_to_rad
+            angles = [c * self.counts_to_rad for c in counts]
         else:
-            accel_out, gyro_out, angle = list(accel), list(gyro), phi_rel
-        velocity = 0.0 if self._prev_angle is None else \
-            (angle - self._prev_angle) / self.sample_time_s
-        self._prev_angle = angle
+            accel_out, gyro_out, angles = list(accel), list(gyro), list(phis)
+        if len(angles) == 1:
+            angles *= 2
+            counts *= 2
+        prev = self._prev_angle
+        velocities = [0.0, 0.0] if prev is None else \
+            [(a - a0) / self.sample_time_s for a, a0 in zip(angles, prev, strict=True)]
+        self._prev_angle = (angles[0], angles[1])
         if not p.encoders:
-            angle = velocity = math.nan
-            count = 0
+            angles = velocities = [math.nan, math.nan]
+            counts = [0, 0]
         return SensorSample(
             t_s=float(t_s),
             accel_mps2=np.array(accel_out),
             gyro_radps=np.array(gyro_out),
             accel_raw=np.array(accel_raw, dtype=np.int16),
             gyro_raw=np.array(gyro_raw, dtype=np.int16),
-            wheel_angle_rad=np.array((angle, angle)),
-            wheel_velocity_rad_s=np.array((velocity, velocity)),
-            encoder_counts=np.array((count, count), dtype=np.int64),
+            wheel_angle_rad=np.array(angles),
+            wheel_velocity_rad_s=np.array(velocities),
+            encoder_counts=np.array(counts, dtype=np.int64),
         )
+
+
+def _add_yaw_kinematics(f: tuple[float, float, float], theta: float, x_dot: float,  # noqa: PLR0917
+                        theta_dot: float, yaw_rate: float, yaw_accel: float,
+                        height_m: float) -> tuple[float, float, float, float, float]:
+    """Specific force (x, y, z) with the turn's terms added, and the gyro's (x, z) yaw parts."""
+    s = math.sin(theta)
+    c = math.cos(theta)
+    lateral = x_dot * yaw_rate + height_m * (2.0 * yaw_rate * theta_dot * c + yaw_accel * s)
+    inward = -yaw_rate * yaw_rate * height_m * s  # along the heading
+    return (f[0] + inward * c, f[1] + lateral, f[2] + inward * s, -yaw_rate * s, yaw_rate * c)

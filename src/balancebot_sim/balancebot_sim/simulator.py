@@ -16,6 +16,16 @@ wheel speed relative to the body at t_k), the disturbance load (averaged over th
 process noise (a white generalized acceleration held over the period, converted to a body force
 and torque through the mass matrix at t_k) are all held constant and integrated with
 ``scenario.rk4_substeps`` RK4 sub-steps. Sensor noise is added at sampling (docs/model.md).
+
+Yaw (issue #13; docs/model.md, "Yaw"): ``step(tau, dtau)`` also takes the differential torque
+``dtau = tau_R - tau_L`` (per wheel ``tau_R = (tau + dtau) / 2``, ``tau_L = (tau - dtau) / 2``;
+positive dtau turns left). Each wheel is half of the actuator pair at its own speed relative to
+the body, ``tau_w = A(2 tau_w_cmd, w_w) / 2`` with ``w_R,L = x_dot / r - theta_dot +- psi_dot D /
+(2 r)``; the sagittal model gets ``tau_R + tau_L``, the yaw ``I psi_dd = D/(2r) (tau_R - tau_L) -
+D_psi psi_dot`` (integrated exactly over the period). The world position of the axle midpoint
+advances by the period's sagittal displacement along the heading at mid-period. The yaw draws no
+random numbers and, while ``dtau`` and the yaw rate are 0, none of its code runs: every planar
+trajectory is bit-identical to the model without yaw.
 """
 
 from __future__ import annotations
@@ -26,7 +36,7 @@ import numpy as np
 
 from balancebot_sim.actuator import Actuator
 from balancebot_sim.disturbances import Disturbances
-from balancebot_sim.dynamics import accelerations, rk4_step
+from balancebot_sim.dynamics import accelerations, rk4_step, yaw_acceleration, yaw_propagate
 from balancebot_sim.scenario import Scenario
 from balancebot_sim.sensors import N_SAMPLE_NORMALS, SensorModel, SensorSample
 
@@ -47,7 +57,9 @@ class Simulator:
     (last torque actually applied after the actuator model, N*m), body_torque_nm / body_force_n
     (disturbance load of the last period, N*m / N), fallen (bool), fall_time_s (float | None),
     done (bool: k >= scenario.steps or fallen; advisory, :meth:`step` keeps integrating),
-    sample (last SensorSample).
+    sample (last SensorSample), yaw_rad / yaw_rate_radps (true yaw and its rate, rad, rad/s,
+    positive = left), applied_yaw_torque_nm (last applied ``tau_R - tau_L``, N*m),
+    position_xy_m (axle midpoint in the start frame).
     """
 
     def __init__(self, scenario: Scenario, rng: np.random.Generator | None = None) -> None:
@@ -82,7 +94,8 @@ class Simulator:
         self._fall_limit = math.radians(sc.fall_limit_deg)
         self._steps = sc.steps
         # Commands issued but not applied yet (actuator.command_delay_steps), oldest first.
-        self._pending = [0.0] * sc.actuator.command_delay_steps
+        # Each entry is (total, differential) torque.
+        self._pending = [(0.0, 0.0)] * sc.actuator.command_delay_steps
 
         n_bias = self._sensors.n_reset_normals
         z = self.rng.standard_normal(n_bias + self._n_gust + N_SAMPLE_NORMALS).tolist()
@@ -94,6 +107,13 @@ class Simulator:
         self.k = 0
         self.t_s = 0.0
         self.applied_torque_nm = 0.0
+        self.applied_yaw_torque_nm = 0.0
+        self.yaw_rad = 0.0
+        self.yaw_rate_radps = 0.0
+        self._yaw_acc = 0.0
+        # World position (x, y) of the axle midpoint; None while the robot has never turned
+        # (then it is (x, 0) exactly, see position_xy_m).
+        self._xy: tuple[float, float] | None = None
         self.body_torque_nm, self.body_force_n = self._dist.load_at(0.0)
         self.fallen = abs(self._s[2]) > self._fall_limit
         self.fall_time_s: float | None = 0.0 if self.fallen else None
@@ -110,25 +130,55 @@ class Simulator:
         return np.array(self._s)
 
     @property
+    def position_xy_m(self) -> tuple[float, float]:
+        """World position of the axle midpoint, m, in the start frame (x forward at t = 0).
+
+        ``(x, 0)`` exactly while the robot has never turned (x includes ``initial_state.x_m``).
+        """
+        if self._xy is None:
+            return (self._s[0], 0.0)
+        return self._xy
+
+    @property
     def wheel_rel_speed_radps(self) -> float:
         """Wheel speed relative to the body ``x_dot / r - theta_dot``, rad/s."""
         return self._s[1] / self._plant.wheel_radius_m - self._s[3]
 
-    def step(self, torque_cmd_nm: float) -> SensorSample:
-        """Apply the command for one period (actuator model, disturbances, noise); next sample."""
+    def step(self, torque_cmd_nm: float, yaw_torque_nm: float = 0.0) -> SensorSample:
+        """Apply the command for one period (actuator model, disturbances, noise); next sample.
+
+        ``torque_cmd_nm``: total wheel torque ``tau_R + tau_L``; ``yaw_torque_nm``: differential
+        ``tau_R - tau_L`` (positive turns left), both N*m (module doc).
+        """
         self._fresh = False
         cmd = float(torque_cmd_nm)
+        dcmd = float(yaw_torque_nm)
         if not math.isfinite(cmd):
             msg = f'torque_cmd_nm must be finite, got {torque_cmd_nm!r}'
             raise SimulatorError(msg)
+        if not math.isfinite(dcmd):
+            msg = f'yaw_torque_nm must be finite, got {yaw_torque_nm!r}'
+            raise SimulatorError(msg)
         if self._pending:
-            self._pending.append(cmd)
-            cmd = self._pending.pop(0)
+            self._pending.append((cmd, dcmd))
+            cmd, dcmd = self._pending.pop(0)
         p = self._plant
         ts = self._ts
         s = self._s
         t0 = self.k * ts
-        tau = self._actuator.applied_torque(cmd, s[1] / p.wheel_radius_m - s[3])
+        w_rel = s[1] / p.wheel_radius_m - s[3]
+        yaw_rate = self.yaw_rate_radps
+        turning = dcmd != 0.0 or yaw_rate != 0.0
+        if turning:
+            # Each wheel is half of the actuator pair at its own relative speed.
+            w_yaw = yaw_rate * p.yaw_torque_gain
+            tau_r = 0.5 * self._actuator.applied_torque(cmd + dcmd, w_rel + w_yaw)
+            tau_l = 0.5 * self._actuator.applied_torque(cmd - dcmd, w_rel - w_yaw)
+            tau = tau_r + tau_l
+            dtau = tau_r - tau_l
+        else:
+            tau = self._actuator.applied_torque(cmd, w_rel)
+            dtau = 0.0
         torque, force = self._dist.period_load(t0, ts)
         z = self.rng.standard_normal(self._n_step).tolist()
         # Process noise: generalized accelerations (w_x, w_theta) held over the period, applied as
@@ -142,10 +192,16 @@ class Simulator:
         torque_total = torque + q_th - q_x * p.com_distance_m * math.cos(s[2])
         new = rk4_step(s, tau, p, ts, self.scenario.rk4_substeps, t0,
                        torque_total, force_total)
+        x0 = s[0]
         self._s = s = tuple(new.tolist())
+        if turning:
+            self._step_yaw(dtau, x0, s[0])
+        else:
+            self._yaw_acc = 0.0
         self.k += 1
         self.t_s = self.k * ts
         self.applied_torque_nm = tau
+        self.applied_yaw_torque_nm = dtau
         self.body_torque_nm = torque
         self.body_force_n = force
         if not self.fallen and abs(s[2]) > self._fall_limit:
@@ -155,5 +211,19 @@ class Simulator:
         self._dist.advance(z[N_PROCESS_NORMALS:N_PROCESS_NORMALS + self._n_gust])
         x_dd, th_dd = accelerations(p, s, tau, torque_total, force_total)
         self.sample = self._sensors.measure(self.t_s, s, x_dd, th_dd,
-                                            z[N_PROCESS_NORMALS + self._n_gust:])
+                                            z[N_PROCESS_NORMALS + self._n_gust:],
+                                            yaw_rad=self.yaw_rad,
+                                            yaw_rate_radps=self.yaw_rate_radps,
+                                            yaw_accel_radps2=self._yaw_acc)
         return self.sample
+
+    def _step_yaw(self, dtau: float, x0: float, x1: float) -> None:
+        """Advance the yaw exactly over one period, the world position by ``x1 - x0``."""
+        p = self._plant
+        psi0, rate0 = self.yaw_rad, self.yaw_rate_radps
+        heading_mid, _ = yaw_propagate(psi0, rate0, dtau, p, 0.5 * self._ts)
+        self.yaw_rad, self.yaw_rate_radps = yaw_propagate(psi0, rate0, dtau, p, self._ts)
+        self._yaw_acc = yaw_acceleration(self.yaw_rate_radps, dtau, p)
+        px, py = (x0, 0.0) if self._xy is None else self._xy
+        dx = x1 - x0
+        self._xy = (px + dx * math.cos(heading_mid), py + dx * math.sin(heading_mid))

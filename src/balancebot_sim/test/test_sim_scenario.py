@@ -41,7 +41,7 @@ def _write(tmp_path, text, name='s.yaml'):
 
 
 def test_builtins():
-    assert scenario_names() == ['case1', 'case1-encoderless', 'case2', 'experiment']
+    assert scenario_names() == ['case1', 'case1-encoderless', 'case2', 'drive', 'experiment']
     case1 = load_scenario('case1')
     assert case1 == Scenario()
     assert case1.steps == 1000
