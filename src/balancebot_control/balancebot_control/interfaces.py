@@ -31,12 +31,16 @@ class Reference:
 
     ``x_dot_mps`` is the forward-velocity reference (m/s) of a driven robot
     (:mod:`balancebot_control.drive`): every controller uses ``x_dot - x_dot_mps`` where it used
-    ``x_dot``, so the default 0 leaves the behavior unchanged to the bit.
+    ``x_dot``, so the default 0 leaves the behavior unchanged to the bit. ``x_drive_m`` is the
+    part of ``x_m`` the driving added (the integrated speed reference, ``x_ref(t) - x_ref(0)``,
+    m; 0 without driving): the fuzzy wheel branch, whose antecedents normalize the raw ``x`` over
+    +-0.2 m, sees ``x - x_drive_m`` (:func:`balancebot_control.learning.wheel_branch_inputs`).
     """
 
     x_m: float = 0.0
     theta_rad: float = 0.0
     x_dot_mps: float = 0.0
+    x_drive_m: float = 0.0
 
 
 class Controller(Protocol):

@@ -72,7 +72,8 @@ DFLC_ERROR_RATE_WEIGHT = {'tilt': 0.3, 'wheel': 0.0}
 PRIOR_Q: tuple[float, float, float, float] = (3.0, 30.0, 1000.0, 3.0)
 PRIOR_R = 1.0
 #: Position loop through the tilt reference (eq 18's time-varying ``theta_ref,k``; docs/dflc.md
-#: "Position loop"): ``theta_ref = theta_ref0 - clip(k_x (x - x_ref) + k_v x_dot, +-max)``.
+#: "Position loop"): ``theta_ref = theta_ref0 - clip(k_x (x - x_ref) + k_v x_dot, +-max)``
+#: (``x_dot - x_dot_ref`` for ``x_dot`` when driven).
 LEAN_K_X = 0.12                    # rad per m of position error
 LEAN_K_V = 0.23                    # rad per m/s of wheel speed
 LEAN_MAX_RAD = math.radians(1.5)   # bound of the lean, rad
@@ -544,6 +545,22 @@ class LeanReference:
         return theta_ref_rad - min(max(lean, -self.max_rad), self.max_rad)
 
 
+def wheel_branch_inputs(x_m: float, x_dot_mps: float, x_ref_m: float, x_dot_ref_mps: float = 0.0,
+                        x_drive_m: float = 0.0) -> tuple[float, float, float]:
+    """Wheel-branch inputs and reference ``(x - x_drive, x_dot - x_dot_ref, x_ref - x_drive)``.
+
+    The wheel branch's antecedents (eq 5) normalize the raw ``x`` over +-0.2 m around 0 (the
+    paper's ``x_ref = 0``). A driven robot's ``x_ref`` moves metres away, so the displacement the
+    driving added (``x_drive``, :class:`~balancebot_control.interfaces.Reference`) is taken off
+    both the input and the reference: the branch sees the same tracking error ``x_ref - x`` and
+    stays inside its ranges. Without driving (``x_drive = x_dot_ref = 0``) the result is
+    ``(x, x_dot, x_ref)`` to the bit (``v - 0.0 == v`` for every float, -0.0 included), so every
+    static ``x_ref`` behaves as before. The ROS wheel-branch node should use this function too,
+    so the graph and the core runner stay equal.
+    """
+    return x_m - x_drive_m, x_dot_mps - x_dot_ref_mps, x_ref_m - x_drive_m
+
+
 class FuzzyController:
     """Tilt branch + Wheel branch + fusion (eq 4): the DFLC and the fuzzy baselines.
 
@@ -572,15 +589,21 @@ class FuzzyController:
         self.fusion.reset()
 
     def compute(self, obs: Observation, ref: Reference) -> float:
-        """Total wheel torque command, N*m (adapts both branches)."""
+        """Total wheel torque command, N*m (adapts both branches).
+
+        Driven: the lean loop gets ``x_dot - x_dot_ref`` for ``x_dot``, the wheel branch
+        :func:`wheel_branch_inputs`.
+        """
         x = obs.x_m
-        x_dot = obs.x_dot_mps
+        v_err = obs.x_dot_mps - ref.x_dot_mps
         theta = obs.theta_rad
         theta_ref = ref.theta_rad
         if self.lean is not None:
-            theta_ref = self.lean(x, x_dot, ref.x_m, theta_ref)
+            theta_ref = self.lean(x, v_err, ref.x_m, theta_ref)
         u_theta = self.tilt.step2(theta, obs.theta_dot_radps, theta_ref)
-        u_x = self.wheel.step2(x, x_dot, ref.x_m)
+        x_w, v_w, x_ref_w = wheel_branch_inputs(x, obs.x_dot_mps, ref.x_m, ref.x_dot_mps,
+                                                ref.x_drive_m)
+        u_x = self.wheel.step2(x_w, v_w, x_ref_w)
         return self.fusion.fuse(u_theta, u_x, theta)
 
     def telemetry(self) -> dict[str, float]:

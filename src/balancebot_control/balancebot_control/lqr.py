@@ -7,8 +7,10 @@ minimizes ``sum_k s_k^T Q s_k + R u_k^2`` on that model::
     P = solve_discrete_are(Ad, Bd, Q, R)
     K = (R + Bd^T P Bd)^-1 Bd^T P Ad          u_k = -K (s_k - s_ref)
 
-with ``s_ref = [x_ref, 0, theta_ref, 0]``. The command is clipped to the scenario's torque limit
-(the actuator would clip it anyway; clipping here makes the commanded and applied torques agree).
+with ``s_ref = [x_ref, x_dot_ref, theta_ref, 0]`` (``x_dot_ref`` = ``Reference.x_dot_mps``, 0
+unless the robot is driven: docs/metrics.md, "Driving"). The command is clipped to the
+scenario's torque limit (the actuator would clip it anyway; clipping here makes the commanded and
+applied torques agree).
 
 Default weights: the output of the fair tuning procedure (``python -m balancebot_tuner.fair``,
 docs/tuning.md: the same MJaya search, objective, training set and budget as every other
@@ -126,7 +128,7 @@ class LQRController:
     def compute(self, obs: Observation, ref: Reference) -> float:
         """Torque command, N*m."""
         k0, k1, k2, k3 = self._k
-        u = -(k0 * (obs.x_m - ref.x_m) + k1 * obs.x_dot_mps
+        u = -(k0 * (obs.x_m - ref.x_m) + k1 * (obs.x_dot_mps - ref.x_dot_mps)
               + k2 * (obs.theta_rad - ref.theta_rad) + k3 * obs.theta_dot_radps)
         lim = self.torque_limit_nm
         if lim is not None:

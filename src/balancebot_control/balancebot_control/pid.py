@@ -3,7 +3,8 @@
 Outer loop (position/velocity -> tilt set point, rad)::
 
     e_x      = x - x_ref
-    theta_sp = theta_ref - clip(kp_x e_x + ki_x I_x + kd_x x_dot, -theta_sp_max, theta_sp_max)
+    e_v      = x_dot - x_dot_ref    (x_dot_ref = Reference.x_dot_mps, 0 unless driven)
+    theta_sp = theta_ref - clip(kp_x e_x + ki_x I_x + kd_x e_v, -theta_sp_max, theta_sp_max)
 
 Inner loop (tilt -> torque, N*m)::
 
@@ -103,7 +104,8 @@ class PIDController:
         dt = self._dt(obs.t_s)
         # Outer loop: position/velocity -> tilt set point.
         e_x = obs.x_m - ref.x_m
-        outer = self.kp_x * e_x + self.ki_x * self._i_x + self.kd_x * obs.x_dot_mps
+        outer = (self.kp_x * e_x + self.ki_x * self._i_x
+                 + self.kd_x * (obs.x_dot_mps - ref.x_dot_mps))
         lim_sp = self.theta_sp_max_rad
         outer_sat = min(max(outer, -lim_sp), lim_sp)
         if self.ki_x > 0.0 and not (outer != outer_sat and e_x * outer > 0.0):
