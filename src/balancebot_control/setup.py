@@ -40,6 +40,7 @@ setup(
             'classical = balancebot_control.classical_node:main',
             'odometry = balancebot_control.odometry_node:main',
             'wheel_estimator = balancebot_control.wheel_estimator_node:main',
+            'drive = balancebot_control.drive_node:main',
         ],
     },
 )

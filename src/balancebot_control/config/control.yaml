@@ -46,3 +46,13 @@ odometry:
     base_frame: base_link
     publish_tf: true           # only where tf2_msgs is importable (full ROS 2 install)
     slip_variance_per_m: 1.0e-4
+drive:
+  ros__parameters:
+    scenario: case1
+    play_scenario: false       # true: the scenario's drive profile instead of cmd_vel
+    yaw_rate_source: encoders  # encoders (r (w_R - w_L) / D) | gyro (imu/data_raw z)
+    sample_grid_s: 0.0         # the bringup sets Ts for the simulated plant
+    cmd_vel_timeout_s: 0.5     # no cmd_vel this long: stand still
+    # The limits (max_speed_mps, max_accel_mps2, max_yaw_rate_dps, max_yaw_accel_dps2) and the
+    # yaw-rate PI gains (yaw_kp_nms_per_rad, yaw_ki_nm_per_rad) default to the core's values
+    # (balancebot_control/drive.py, where they are derived); override them here or live.

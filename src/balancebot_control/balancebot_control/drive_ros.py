@@ -1,0 +1,226 @@
+"""Driving on ROS: Twist / Odometry / WrenchStamped <-> drive numbers, and followers (no rclpy).
+
+Topics (docs/driving.md):
+
+* ``cmd_vel`` (geometry_msgs/Twist): ``linear.x`` forward speed (m/s), ``angular.z`` yaw rate
+  (rad/s, positive turns left, REP-103); the other four components are ignored (a differential
+  drive cannot follow them). :func:`twist_command` refuses non-finite values and values beyond
+  the physical bounds of a command (:data:`COMMAND_SPEED_BOUND_MPS`, 2 m/s, and
+  :data:`COMMAND_YAW_RATE_BOUND_RADPS`, 360 deg/s: the bounds of the scenario's drive commands);
+  within them, the drive node's shaper clips to its (smaller) limits.
+* ``drive/reference`` (nav_msgs/Odometry, frame ``odom``, child ``base_link``, stamp = the sensor
+  sample's): ``pose.pose.position.x`` = x_ref (m), ``twist.twist.linear.x`` = v_ref (m/s),
+  ``twist.twist.angular.z`` = yaw-rate reference (rad/s); orientation identity, covariances 0
+  (a set point, not an estimate).
+* ``yaw_torque_cmd`` (geometry_msgs/WrenchStamped, frame ``base_link``): ``wrench.torque.z`` =
+  ``dtau = tau_R - tau_L`` (N*m, positive turns left), same stamp.
+
+:class:`DriveFollower` is what the controller nodes (branch, classical) do with
+``drive/reference``: per sensor sample (stamp) the reference of the same stamp; a sample whose
+reference has not come yet waits for it (the node bounds the wait in wall time and then takes
+the newest); once the newest reference is older than ``stale_s`` (0.5 s of sample time) it holds
+the last x_ref with v_ref = 0 (never a jump back to the parameter reference). Before the first
+reference of an episode it answers None: the node behaves exactly as without a drive node.
+:class:`StampedValue` is the same idea for ``yaw_torque_cmd`` in the classical node: the value of
+the sample's stamp, else the newest younger than ``stale_s``, else 0.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from balancebot_control.drive import (
+    MAX_SPEED_BOUND_MPS,
+    MAX_YAW_RATE_BOUND_DPS,
+    DriveReference,
+)
+from balancebot_control.ros_conversions import BASE_FRAME, StampCache, set_stamp
+
+#: Bounds of an acceptable cmd_vel (beyond: dropped as invalid, not clipped).
+COMMAND_SPEED_BOUND_MPS = MAX_SPEED_BOUND_MPS
+COMMAND_YAW_RATE_BOUND_RADPS = math.radians(MAX_YAW_RATE_BOUND_DPS)
+ODOM_FRAME = 'odom'
+#: Age (sample time) beyond which a drive reference or yaw torque is stale, s.
+STALE_S = 0.5
+#: Returned by :meth:`DriveFollower.reference` when the sample's reference should be waited for.
+WAIT = 'wait'
+
+
+class DriveRosError(ValueError):
+    """A drive message cannot be used (the message names the field and value)."""
+
+
+def twist_command(msg: Any) -> tuple[float, float]:
+    """``geometry_msgs/Twist`` -> ``(speed m/s, yaw rate rad/s)`` (:class:`DriveRosError`)."""
+    speed = float(msg.linear.x)
+    yaw_rate = float(msg.angular.z)
+    if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
+        text = f'cmd_vel must be finite, got linear.x {speed!r}, angular.z {yaw_rate!r}'
+        raise DriveRosError(text)
+    if abs(speed) > COMMAND_SPEED_BOUND_MPS:
+        text = (f'cmd_vel linear.x must be within +-{COMMAND_SPEED_BOUND_MPS:g} m/s, '
+                f'got {speed!r}')
+        raise DriveRosError(text)
+    if abs(yaw_rate) > COMMAND_YAW_RATE_BOUND_RADPS:
+        text = (f'cmd_vel angular.z must be within +-{COMMAND_YAW_RATE_BOUND_RADPS:.4f} rad/s '
+                f'({MAX_YAW_RATE_BOUND_DPS:g} deg/s), got {yaw_rate!r}')
+        raise DriveRosError(text)
+    return speed, yaw_rate
+
+
+def fill_drive_reference(msg: Any, t_ns: int, ref: DriveReference,
+                         frame_id: str = ODOM_FRAME, child_frame_id: str = BASE_FRAME) -> None:
+    """Write ``ref`` into ``nav_msgs/Odometry`` (layout: module docstring)."""
+    set_stamp(msg.header, t_ns)
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    msg.pose.pose.position.x = float(ref.x_m)
+    msg.pose.pose.orientation.w = 1.0
+    msg.twist.twist.linear.x = float(ref.x_dot_mps)
+    msg.twist.twist.angular.z = float(ref.yaw_rate_radps)
+
+
+def make_drive_reference(t_ns: int, ref: DriveReference, frame_id: str = ODOM_FRAME) -> Any:
+    """A ``nav_msgs/Odometry`` ``drive/reference`` message for stamp ``t_ns``."""
+    from nav_msgs.msg import Odometry
+
+    msg = Odometry()
+    fill_drive_reference(msg, t_ns, ref, frame_id)
+    return msg
+
+
+def drive_reference(msg: Any) -> DriveReference:
+    """``drive/reference`` (nav_msgs/Odometry) -> :class:`DriveReference`; must be finite."""
+    ref = DriveReference(float(msg.pose.pose.position.x), float(msg.twist.twist.linear.x),
+                         float(msg.twist.twist.angular.z))
+    if not all(math.isfinite(v) for v in (ref.x_m, ref.x_dot_mps, ref.yaw_rate_radps)):
+        text = f'drive/reference must be finite, got {ref}'
+        raise DriveRosError(text)
+    return ref
+
+
+def make_yaw_wrench(t_ns: int, yaw_torque_nm: float, frame_id: str = BASE_FRAME) -> Any:
+    """A ``geometry_msgs/WrenchStamped`` with torque.z = ``dtau`` (N*m) and the given stamp."""
+    from geometry_msgs.msg import WrenchStamped
+
+    out = WrenchStamped()
+    set_stamp(out.header, t_ns)
+    out.header.frame_id = frame_id
+    out.wrench.torque.z = float(yaw_torque_nm)
+    return out
+
+
+def yaw_torque(msg: Any) -> float:
+    """``yaw_torque_cmd`` -> torque.z (N*m); must be finite."""
+    value = float(msg.wrench.torque.z)
+    if not math.isfinite(value):
+        text = f'yaw_torque_cmd torque.z must be finite, got {value!r}'
+        raise DriveRosError(text)
+    return value
+
+
+def _stale_ns(stale_s: float) -> int:
+    value = float(stale_s)
+    if not (math.isfinite(value) and value > 0.0):
+        text = f'stale_s must be a finite number > 0, got {stale_s!r}'
+        raise DriveRosError(text)
+    return round(value * 1e9)
+
+
+class DriveFollower:
+    """Per-sample ``(x_ref, v_ref)`` from the ``drive/reference`` stream (see module docstring).
+
+    Keys are integer-nanosecond stamps (``ros_conversions.stamp_key``). Pure bookkeeping, no
+    clock: the node decides how long a sample may wait (``force``).
+    """
+
+    def __init__(self, stale_s: float = STALE_S, size: int = 256) -> None:
+        self.stale_ns = _stale_ns(stale_s)
+        self._size = int(size)
+        self._refs: dict[int, tuple[float, float]] = {}
+        self.newest_key: int | None = None
+        self._newest: tuple[float, float] = (0.0, 0.0)
+        self.received = 0
+
+    def reset(self) -> None:
+        """A new episode: forget every reference (None until the next one)."""
+        self._refs.clear()
+        self.newest_key = None
+        self.received = 0
+
+    @property
+    def active(self) -> bool:
+        """True once a reference arrived this episode."""
+        return self.newest_key is not None
+
+    def offer(self, key: int, x_m: float, v_mps: float) -> None:
+        """Store the reference stamped ``key``."""
+        self._refs[key] = (float(x_m), float(v_mps))
+        if len(self._refs) > self._size:
+            del self._refs[min(self._refs)]
+        self.received += 1
+        if self.newest_key is None or key >= self.newest_key:
+            self.newest_key = key
+            self._newest = (float(x_m), float(v_mps))
+
+    def stale(self, key: int) -> bool:
+        """True when the newest reference is more than ``stale_s`` older than sample ``key``."""
+        return self.newest_key is not None and key - self.newest_key > self.stale_ns
+
+    def reference(self, key: int, force: bool = False) -> tuple[float, float] | str | None:
+        """``(x_ref, v_ref)`` for sample ``key``, None (no reference yet) or :data:`WAIT`.
+
+        The reference of the same stamp; when it is missing: stale -> ``(x_last, 0)``; not
+        stale -> :data:`WAIT`, or with ``force`` the newest reference at or before ``key``.
+        """
+        if self.newest_key is None:
+            return None
+        exact = self._refs.get(key)
+        if exact is not None:
+            return exact
+        if self.stale(key):
+            return self._newest[0], 0.0
+        if key < self.newest_key:
+            # A later sample's reference came but not this one's: it will not come (in order).
+            force = True
+        if not force:
+            return WAIT
+        return self._closest(key)
+
+    def _closest(self, key: int) -> tuple[float, float]:
+        older = [k for k in self._refs if k <= key]
+        return self._refs[max(older)] if older else self._newest
+
+
+class StampedValue:
+    """A scalar stream by stamp: the sample's own value, else the newest fresh one, else 0."""
+
+    def __init__(self, stale_s: float = STALE_S, size: int = 64) -> None:
+        self.stale_ns = _stale_ns(stale_s)
+        self._values = StampCache(size)
+        self.newest_key: int | None = None
+        self._newest = 0.0
+
+    def reset(self) -> None:
+        """Forget everything (a new episode)."""
+        self._values.clear()
+        self.newest_key = None
+        self._newest = 0.0
+
+    def offer(self, key: int, value: float) -> None:
+        """Store the value stamped ``key``."""
+        self._values.put(key, float(value))
+        if self.newest_key is None or key >= self.newest_key:
+            self.newest_key = key
+            self._newest = float(value)
+
+    def value(self, key: int) -> float:
+        """The value for sample ``key`` (rule: class docstring)."""
+        exact = self._values.get(key)
+        if exact is not None:
+            return exact
+        if self.newest_key is None or abs(key - self.newest_key) > self.stale_ns:
+            return 0.0
+        return self._newest
+

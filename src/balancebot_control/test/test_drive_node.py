@@ -1,0 +1,234 @@
+"""drive node with real rclpy: cmd_vel -> drive/reference + yaw_torque_cmd, stale/invalid input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import rclpy
+from balancebot_control.drive import DriveLimits, VelocityShaper, YawRateController
+from balancebot_control.drive_node import DriveNode
+from balancebot_control.drive_ros import (
+    DriveRosError,
+    drive_reference,
+    make_drive_reference,
+    twist_command,
+    yaw_torque,
+)
+from balancebot_control.ros_conversions import command_qos, set_stamp, stamp_key
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu, JointState
+
+from balancebot_node_helpers import node_main
+
+pytestmark = pytest.mark.ros
+MS = 1_000_000
+R, D = 0.04, 0.14          # case1 wheel radius and base (PlantParams defaults)
+
+
+@pytest.fixture
+def ros():
+    """A private context, an executor and a probe node (the context's shutdown ends them)."""
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = node_main.make_executor(ctx)
+    probe = Node('drive_probe', context=ctx)
+    ex.add_node(probe)
+    yield ctx, ex, probe
+    ex.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown(context=ctx)
+
+
+def _spin_until(ex, done, timeout_s=10.0):
+    return node_main.spin_until(ex, done, timeout_s, period_s=0.02)
+
+
+def _twist(vx, wz):
+    msg = Twist()
+    msg.linear.x = float(vx)
+    msg.angular.z = float(wz)
+    return msg
+
+
+def _joints(t_ns, rate_left=0.0, rate_right=0.0):
+    msg = JointState()
+    set_stamp(msg.header, t_ns)
+    msg.name = ['left_wheel_joint', 'right_wheel_joint']
+    msg.position = [0.0, 0.0]
+    msg.velocity = [float(rate_left), float(rate_right)]
+    return msg
+
+
+class Rig:
+    """The drive node between a probe's publishers and subscriptions."""
+
+    def __init__(self, ctx, ex, probe, **params):
+        self.ex = ex
+        self.refs: list[Odometry] = []
+        self.yaw: list[WrenchStamped] = []
+        self.diag: list[DiagnosticArray] = []
+        probe.create_subscription(Odometry, 'drive/reference', self.refs.append, command_qos())
+        probe.create_subscription(WrenchStamped, 'yaw_torque_cmd', self.yaw.append,
+                                  command_qos())
+        probe.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
+        self.cmd = probe.create_publisher(Twist, 'cmd_vel', command_qos())
+        self.joints = probe.create_publisher(JointState, 'joint_states', qos_profile_sensor_data)
+        self.imu = probe.create_publisher(Imu, 'imu/data_raw', qos_profile_sensor_data)
+        self.node = DriveNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {'sample_grid_s': 0.01, **params}.items()])
+        ex.add_node(self.node)
+        assert _spin_until(ex, lambda: self.cmd.get_subscription_count() and (
+            self.joints.get_subscription_count() or self.imu.get_subscription_count()))
+
+    def command(self, vx, wz):
+        n = self.node.cmd_received + self.node.cmd_dropped
+        self.cmd.publish(_twist(vx, wz))
+        assert _spin_until(self.ex, lambda: self.node.cmd_received + self.node.cmd_dropped > n)
+
+    def sample(self, msg, publisher=None):
+        n = len(self.refs)
+        (publisher or self.joints).publish(msg)
+        assert _spin_until(self.ex, lambda: len(self.refs) > n and len(self.yaw) > n)
+        return self.refs[-1], self.yaw[-1]
+
+
+def test_conversions_validate_and_round_trip():
+    assert twist_command(_twist(0.3, -0.5)) == (0.3, -0.5)
+    for bad, match in (((math.nan, 0.0), 'must be finite'), ((2.5, 0.0), 'linear.x must be'),
+                       ((0.0, 7.0), 'angular.z must be within')):
+        with pytest.raises(DriveRosError, match=match):
+            twist_command(_twist(*bad))
+    from balancebot_control.drive import DriveReference
+
+    ref = DriveReference(1.25, 0.3, -0.2)
+    msg = make_drive_reference(123 * MS, ref)
+    assert stamp_key(msg.header) == 123 * MS
+    assert msg.header.frame_id == 'odom' and msg.child_frame_id == 'base_link'
+    assert drive_reference(msg) == ref
+    msg.twist.twist.linear.x = math.inf
+    with pytest.raises(DriveRosError, match='drive/reference must be finite'):
+        drive_reference(msg)
+    wrench = WrenchStamped()
+    wrench.wrench.torque.z = math.nan
+    with pytest.raises(DriveRosError, match=r'torque\.z must be finite'):
+        yaw_torque(wrench)
+
+
+def test_cmd_vel_is_shaped_per_sample_exactly_as_the_core(ros):
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe)
+    rig.command(0.3, 0.6)
+    shaper = VelocityShaper(DriveLimits(), 0.0)
+    yaw = YawRateController()
+    rates = [(0.0, 0.0), (0.1, 0.3), (-0.2, 0.4), (0.5, 0.5), (0.0, 1.0)]
+    for k, (left, right) in enumerate(rates):
+        ref_msg, yaw_msg = rig.sample(_joints(k * 10 * MS, left, right))
+        expected = shaper.update(0.3, 0.6, 0.01)
+        dtau = yaw.step(expected.yaw_rate_radps, R * (right - left) / D, 0.01)
+        assert stamp_key(ref_msg.header) == stamp_key(yaw_msg.header) == k * 10 * MS
+        assert drive_reference(ref_msg) == expected
+        assert yaw_torque(yaw_msg) == dtau
+    # The shaper limits the change per sample: 0.5 m/s^2 and 180 deg/s^2 over 10 ms.
+    assert expected.x_dot_mps == pytest.approx(5 * 0.5 * 0.01)
+    assert expected.yaw_rate_radps == pytest.approx(5 * math.radians(180.0) * 0.01)
+    assert yaw_torque(rig.yaw[0]) > 0.0        # a left-turn reference, not turning yet: +dtau
+
+
+def test_stale_cmd_vel_stands_still_and_invalid_ones_are_dropped_and_counted(ros):
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe, cmd_vel_timeout_s=0.2)
+    rig.command(0.3, 0.0)
+    for k in range(3):
+        ref, _ = rig.sample(_joints(k * 10 * MS))
+    v_peak = drive_reference(ref).x_dot_mps
+    assert v_peak > 0.0
+    rig.command(math.nan, 0.0)
+    rig.command(3.0, 0.0)                      # beyond the 2 m/s bound of a command
+    assert rig.node.cmd_dropped == 2
+    node_main.spin_until(ex, lambda: False, 0.3)  # > cmd_vel_timeout_s without a valid command
+    ref, _ = rig.sample(_joints(3 * 10 * MS))
+    assert rig.node.command == (0.0, 0.0)
+    assert drive_reference(ref).x_dot_mps == pytest.approx(v_peak - 0.5 * 0.01)
+    assert rig.node.cmd_timeouts == 1
+    level, message, values = rig.node.diagnostic_status()
+    assert level == 'warn' and '2 invalid cmd_vel dropped' in message
+    assert values['cmd_vel_dropped'] == 2 and values['cmd_vel_stale'] is True
+    assert rig.node.diagnostic_status()[0] == 'ok'  # nothing new dropped since
+    assert _spin_until(ex, lambda: any(s.name == 'drive: drive' for a in rig.diag
+                                       for s in a.status), 5.0)
+
+
+def test_repeated_stamp_is_answered_again_and_an_older_one_restarts(ros):
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe, scenario='case1')
+    rig.command(0.3, 0.0)
+    for k in range(4):
+        first, _ = rig.sample(_joints(k * 10 * MS))
+    again, _ = rig.sample(_joints(3 * 10 * MS))
+    assert drive_reference(again) == drive_reference(first)
+    assert rig.node.samples == 4
+    restarted, _ = rig.sample(_joints(0))
+    # Standing at x_ref_m again; the first sample of the new episode moves by one step.
+    assert drive_reference(restarted) == VelocityShaper(DriveLimits(), 0.0).update(0.3, 0.0, 0.01)
+
+
+def test_gyro_source_uses_imu_z(ros):
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe, yaw_rate_source='gyro')
+    imu = Imu()
+    set_stamp(imu.header, 0)
+    imu.angular_velocity.z = 0.4
+    _, yaw_msg = rig.sample(imu, rig.imu)
+    assert yaw_torque(yaw_msg) == YawRateController().step(0.0, 0.4, 0.01)
+    assert yaw_torque(yaw_msg) < 0.0           # turning left with a zero reference: -dtau
+
+
+def test_parameters_are_validated(ros):
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe)
+    node = rig.node
+    bad = node.set_parameters([Parameter('max_accel_mps2', value=5.0)])[0]
+    assert not bad.successful                  # beyond the descriptor range (2 m/s^2)
+    ok = node.set_parameters([Parameter('yaw_kp_nms_per_rad', value=0.08)])[0]
+    assert ok.successful and node.yaw.kp == 0.08
+    assert node.set_parameters([Parameter('max_speed_mps', value=0.4)])[0].successful
+    assert node.shaper.limits.max_speed_mps == 0.4
+    rig.command(0.3, 0.0)
+    rig.sample(_joints(0))
+    moving = node.set_parameters([Parameter('max_speed_mps', value=0.3)])[0]
+    assert not moving.successful and 'only while standing' in moving.reason
+    assert node.shaper.limits.max_speed_mps == 0.4
+    with pytest.raises(ValueError, match='yaw_rate_source must be one of'):
+        DriveNode('drive_bad', context=ctx,
+                  parameter_overrides=[Parameter('yaw_rate_source', value='compass')])
+    with pytest.raises(ValueError, match='has no drive profile'):
+        DriveNode('drive_bad2', context=ctx,
+                  parameter_overrides=[Parameter('play_scenario', value=True)])
+
+
+def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_vel(ros):
+    from balancebot_sim.scenario import load_scenario
+
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe, scenario='drive', play_scenario=True)
+    scenario = load_scenario('drive')
+    rig.command(-0.3, 0.0)                     # ignored while playing
+    shaper = VelocityShaper(DriveLimits(), scenario.x_ref_m)
+    # Samples around the t = 1 s and t = 4 s command changes (dt of the jumps: 1 s, 2.9 s).
+    previous = -1                              # the first sample advances by one period
+    for k in (0, 1, 99, 100, 101, 102, 400, 401):
+        ref, _ = rig.sample(_joints(k * 10 * MS))
+        dt = (k - previous) * 0.01
+        previous = k
+        expected = shaper.update(*scenario.drive_command_at(k * 0.01), dt)
+        assert drive_reference(ref) == expected, k
+        assert rig.node.command == scenario.drive_command_at(k * 0.01)
+    assert rig.node.command == (0.3, math.radians(45.0))
+    _, message, values = rig.node.diagnostic_status()
+    assert values['source'] == 'scenario' and 'playing' in message
