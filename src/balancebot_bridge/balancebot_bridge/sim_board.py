@@ -3,9 +3,12 @@
 The board speaks the protocol of :mod:`balancebot_bridge.protocol` on the master side of a pty;
 the bridge opens the slave side (or a stable symlink to it, like ``/dev/serial/by-id``) with
 pyserial exactly as it opens the real board. Behind the protocol runs
-``balancebot_sim.simulator.Simulator``: the PWM pair answering sample k is converted to wheel
-torque by :func:`balancebot_bridge.motor_map.pwm_to_torque` at the TRUE wheel speed (the motors),
-the plant is stepped over [t_k, t_k + Ts) with it held and sample k+1 is sent at t_k + Ts
+``balancebot_sim.simulator.Simulator``: the PWM pair answering sample k is converted to the
+(total, yaw) wheel torque by :func:`balancebot_bridge.motor_map.pwm_to_torques`, each motor at
+its wheel's TRUE speed relative to the body (``w -+ psi_dot D / (2 r)`` left/right: a turning
+robot's wheels spin at different speeds), the plant is stepped with both
+(``Simulator.step(total, yaw)``, yaw = ``tau_R - tau_L``) over [t_k, t_k + Ts) with them held and
+sample k+1 is sent at t_k + Ts
 (timeline of docs/architecture.md). In real time the board waits for that answer until
 ``answer_window * Ts`` after the sample; a later answer is a late command (the previous PWM is
 held, as the real board would keep driving it). The real board applies a PWM the moment it
@@ -207,6 +210,7 @@ class SimBoard:
         self.last_sensor_seq = 0
         self.answered_seq: int | None = None
         self.torque_log: list[float] = []     # motor torque from the PWM over [t_k, t_k+1)
+        self.yaw_torque_log: list[float] = []  # its yaw part tau_R - tau_L, N*m
         self.applied_log: list[float] = []    # torque the simulator applied (its saturation)
         self.state_log: list[np.ndarray] = []  # true state at sample k
         self.fall_k: int | None = None
@@ -620,17 +624,28 @@ class SimBoard:
             self.applied_pwm = pwm
             self.mode_log.append(int(self.hold_state.mode))
             self.tick_wall.append(time.monotonic())
-            w = self.sim.wheel_rel_speed_radps
-            torque = motor_map.pwm_to_torque(pwm, (w, w), self.motor, self.motor_back_emf)
+            torque, yaw = motor_map.pwm_to_torques(pwm, self.wheel_speeds_radps(), self.motor,
+                                                   self.motor_back_emf)
             self.torque_log.append(torque)
+            self.yaw_torque_log.append(yaw)
             self.applied_pwm_log.append(pwm)
-        sample = self.sim.step(torque)
+        sample = self.sim.step(torque, yaw)
         self.applied_log.append(float(self.sim.applied_torque_nm))
         self.state_log.append(self.sim.state)
         self.k += 1
         if self.sim.fallen and self.fall_k is None:
             self.fall_k = self.k
         return sample
+
+    def wheel_speeds_radps(self) -> tuple[float, float]:
+        """True (left, right) wheel speeds relative to the body, rad/s (the motors' speeds).
+
+        The axle midpoint's ``x_dot / r - theta_dot`` minus / plus the yaw part
+        ``psi_dot D / (2 r)`` (equal wheels while the robot does not turn).
+        """
+        w = self.sim.wheel_rel_speed_radps
+        turn = self.sim.yaw_rate_radps * self.scenario.plant.yaw_torque_gain
+        return w - turn, w + turn
 
     def episode_log(self) -> dict[str, Any]:
         """The episode so far as the keyword arguments of ``balancebot_tuner.episode.Trajectory``.
