@@ -5,7 +5,8 @@ output carries the sample's stamp) the node takes the newest ``cmd_vel`` (geomet
 ``linear.x`` m/s, ``angular.z`` rad/s, positive turns left), or ``(0, 0)`` when none came for
 ``cmd_vel_timeout_s`` (0.5 s on the node clock: the robot stands still), shapes it with
 :class:`balancebot_control.drive.VelocityShaper` over the sample period (speed, acceleration, yaw
-rate and yaw acceleration limits; ``x_ref`` starts at the scenario's ``x_ref_m``) and runs the
+rate and yaw acceleration limits; ``x_ref`` starts at the scenario's ``x_ref_m``, the first
+sample of an episode gets that standing reference, as in the core runner) and runs the
 yaw-rate PI (:class:`balancebot_control.drive.YawRateController`) on the measured yaw rate: from
 the encoders, ``r (w_R - w_L) / D`` (the body pitch rate cancels in the difference), or from the
 gyro's z axis (the body-frame rate: ``cos(theta)`` of the yaw rate, 1.5 % low at 10 deg of tilt).
@@ -271,7 +272,8 @@ class DriveNode(NumericParametersMixin, Node):
             if key < self._last_key:
                 self.restart()              # the plant restarted its episode
         t = grid_seconds(key, self._grid)
-        if self._last_t is None or self._last_key is None:
+        first = self._last_t is None or self._last_key is None
+        if first:
             dt = float(self._scenario.sample_time_s)
         elif self._grid > 0.0:
             # On the plant's grid: a whole number of periods (exactly Ts for one, as the core).
@@ -283,7 +285,10 @@ class DriveNode(NumericParametersMixin, Node):
             return
         self.command = self._command(t)
         try:
-            ref = self.shaper.update(self.command[0], self.command[1], dt)
+            # The episode's first sample gets the standing reference (as the core runner's
+            # k = 0); every later one advances the shaper by its period.
+            ref = self.shaper.reference if first else self.shaper.update(
+                self.command[0], self.command[1], dt)
             dtau = self.yaw.step(ref.yaw_rate_radps, yaw_rate, dt)
         except DriveError as exc:
             self._warn(f'sample stamped {t:.6f} s skipped: {exc}')

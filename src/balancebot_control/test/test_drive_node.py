@@ -126,25 +126,26 @@ def test_cmd_vel_is_shaped_per_sample_exactly_as_the_core(ros):
     rig.command(0.3, 0.6)
     shaper = VelocityShaper(DriveLimits(), 0.0)
     yaw = YawRateController()
-    rates = [(0.0, 0.0), (0.1, 0.3), (-0.2, 0.4), (0.5, 0.5), (0.0, 1.0)]
+    rates = [(0.0, 0.0), (0.0, 0.0), (0.1, 0.3), (-0.2, 0.4), (0.0, 1.0)]
     for k, (left, right) in enumerate(rates):
         ref_msg, yaw_msg = rig.sample(_joints(k * 10 * MS, left, right))
-        expected = shaper.update(0.3, 0.6, 0.01)
+        # Sample 0 stands (the core runner's k = 0), then one shaper step per period.
+        expected = shaper.reference if k == 0 else shaper.update(0.3, 0.6, 0.01)
         dtau = yaw.step(expected.yaw_rate_radps, R * (right - left) / D, 0.01)
         assert stamp_key(ref_msg.header) == stamp_key(yaw_msg.header) == k * 10 * MS
         assert drive_reference(ref_msg) == expected
         assert yaw_torque(yaw_msg) == dtau
     # The shaper limits the change per sample: 0.5 m/s^2 and 180 deg/s^2 over 10 ms.
-    assert expected.x_dot_mps == pytest.approx(5 * 0.5 * 0.01)
-    assert expected.yaw_rate_radps == pytest.approx(5 * math.radians(180.0) * 0.01)
-    assert yaw_torque(rig.yaw[0]) > 0.0        # a left-turn reference, not turning yet: +dtau
+    assert expected.x_dot_mps == pytest.approx(4 * 0.5 * 0.01)
+    assert expected.yaw_rate_radps == pytest.approx(4 * math.radians(180.0) * 0.01)
+    assert yaw_torque(rig.yaw[1]) > 0.0        # a left-turn reference, not turning yet: +dtau
 
 
 def test_stale_cmd_vel_stands_still_and_invalid_ones_are_dropped_and_counted(ros):
     ctx, ex, probe = ros
     rig = Rig(ctx, ex, probe, cmd_vel_timeout_s=0.2)
     rig.command(0.3, 0.0)
-    for k in range(3):
+    for k in range(4):
         ref, _ = rig.sample(_joints(k * 10 * MS))
     v_peak = drive_reference(ref).x_dot_mps
     assert v_peak > 0.0
@@ -152,7 +153,7 @@ def test_stale_cmd_vel_stands_still_and_invalid_ones_are_dropped_and_counted(ros
     rig.command(3.0, 0.0)                      # beyond the 2 m/s bound of a command
     assert rig.node.cmd_dropped == 2
     node_main.spin_until(ex, lambda: False, 0.3)  # > cmd_vel_timeout_s without a valid command
-    ref, _ = rig.sample(_joints(3 * 10 * MS))
+    ref, _ = rig.sample(_joints(4 * 10 * MS))
     assert rig.node.command == (0.0, 0.0)
     assert drive_reference(ref).x_dot_mps == pytest.approx(v_peak - 0.5 * 0.01)
     assert rig.node.cmd_timeouts == 1
@@ -173,9 +174,10 @@ def test_repeated_stamp_is_answered_again_and_an_older_one_restarts(ros):
     again, _ = rig.sample(_joints(3 * 10 * MS))
     assert drive_reference(again) == drive_reference(first)
     assert rig.node.samples == 4
+    assert drive_reference(first).x_dot_mps > 0.0
     restarted, _ = rig.sample(_joints(0))
-    # Standing at x_ref_m again; the first sample of the new episode moves by one step.
-    assert drive_reference(restarted) == VelocityShaper(DriveLimits(), 0.0).update(0.3, 0.0, 0.01)
+    # Standing at x_ref_m again (the first sample of the new episode).
+    assert drive_reference(restarted) == VelocityShaper(DriveLimits(), 0.0).reference
 
 
 def test_gyro_source_uses_imu_z(ros):
@@ -201,6 +203,7 @@ def test_parameters_are_validated(ros):
     assert node.shaper.limits.max_speed_mps == 0.4
     rig.command(0.3, 0.0)
     rig.sample(_joints(0))
+    rig.sample(_joints(10 * MS))
     moving = node.set_parameters([Parameter('max_speed_mps', value=0.3)])[0]
     assert not moving.successful and 'only while standing' in moving.reason
     assert node.shaper.limits.max_speed_mps == 0.4
@@ -221,12 +224,12 @@ def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_ve
     rig.command(-0.3, 0.0)                     # ignored while playing
     shaper = VelocityShaper(DriveLimits(), scenario.x_ref_m)
     # Samples around the t = 1 s and t = 4 s command changes (dt of the jumps: 1 s, 2.9 s).
-    previous = -1                              # the first sample advances by one period
+    previous = 0
     for k in (0, 1, 99, 100, 101, 102, 400, 401):
         ref, _ = rig.sample(_joints(k * 10 * MS))
-        dt = (k - previous) * 0.01
+        expected = shaper.reference if k == 0 else shaper.update(
+            *scenario.drive_command_at(k * 0.01), (k - previous) * 0.01)
         previous = k
-        expected = shaper.update(*scenario.drive_command_at(k * 0.01), dt)
         assert drive_reference(ref) == expected, k
         assert rig.node.command == scenario.drive_command_at(k * 0.01)
     assert rig.node.command == (0.3, math.radians(45.0))
