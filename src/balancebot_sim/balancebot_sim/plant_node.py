@@ -3,11 +3,16 @@
 Publishes the MPU6050 stream ``imu/data_raw`` (sensor_msgs/Imu), the encoders ``joint_states``
 (sensor_msgs/JointState; none when the scenario has ``sensors.encoders: false``, the paper's
 encoder-less prototype: balancebot_control's ``wheel_estimator`` node then publishes estimated
-ones), ``/clock`` (sample time), ``~/ground_truth`` (nav_msgs/Odometry),
-``~/applied_torque`` (geometry_msgs/WrenchStamped, torque after the actuator model) and the latched
-``~/episode_status`` (std_msgs/String, one JSON object); consumes ``wheel_torque_cmd``
-(geometry_msgs/WrenchStamped, torque.y = total wheel torque, N*m). Sample k is stamped with its
-sample time k*Ts; the command answering it must carry the same stamp.
+ones), ``/clock`` (sample time), ``~/ground_truth`` (nav_msgs/Odometry: the sagittal state and
+the yaw, :func:`odometry_msg_from_state`), ``~/ground_truth_pose`` (geometry_msgs/PoseStamped,
+frame ``odom``: the world position x, y of the axle midpoint in the start frame and the yaw, for
+the top-down path), ``~/applied_torque`` (geometry_msgs/WrenchStamped, torque after the actuator
+model: torque.y total, torque.z yaw) and the latched ``~/episode_status`` (std_msgs/String, one
+JSON object); consumes ``wheel_torque_cmd`` (geometry_msgs/WrenchStamped, torque.y = total wheel
+torque ``tau_L + tau_R``, torque.z = yaw torque ``tau_R - tau_L``, N*m, + turns left; both into
+``Simulator.step(total, yaw)``; torque.z = 0 is the planar plant of before, bit for bit). Sample k
+is stamped with its sample time k*Ts; the command answering it must carry the same stamp. A
+command with a non-finite torque.y or torque.z is ignored (throttled warning).
 
 Modes (``mode``, read-only):
 
@@ -40,7 +45,7 @@ from typing import Any
 import numpy as np
 from balancebot_node_helpers.node_main import run_node
 from balancebot_node_helpers.parameters import NumericParametersMixin
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -169,13 +174,42 @@ def body_velocity(x_dot: float, theta: float) -> tuple[float, float]:
     return vx0, vz0
 
 
-def odometry_msg_from_state(t_ns: int, state: Any) -> Odometry:
-    """True state [x, x_dot, theta, theta_dot] -> ``nav_msgs/Odometry`` (ground truth).
+def yaw_pitch_quaternion(yaw: float, theta: float) -> tuple[float, float, float, float]:
+    """``q_z(yaw) * q_y(theta)`` as ``(x, y, z, w)``; yaw wrapped to [-pi, pi].
 
-    Pose in ``odom`` (x, pitch quaternion); twist in ``child_frame_id`` = ``base_link`` as
-    nav_msgs/Odometry defines it: linear = the axle velocity in the pitched body frame
-    (:func:`body_velocity`), angular.y = theta_dot (the same about +y in both frames).
-    :func:`odometry_state` decodes it exactly.
+    With ``yaw == 0`` exactly the pitch-only quaternion of :func:`pitch_quaternion_yw`
+    (x = z = 0), so the planar ground truth is unchanged bit for bit.
+    """
+    y, w = pitch_quaternion_yw(theta)
+    if yaw == 0.0:
+        return 0.0, y, 0.0, w
+    half = 0.5 * math.remainder(float(yaw), 2.0 * math.pi)
+    sz, cz = math.sin(half), math.cos(half)
+    return -sz * y, cz * y, sz * w, cz * w
+
+
+def quaternion_yaw_pitch(x: float, y: float, z: float, w: float) -> tuple[float, float]:
+    """Inverse of :func:`yaw_pitch_quaternion`: ``(yaw, theta)``, rad (exact when yaw is 0)."""
+    if x == 0.0 and z == 0.0:
+        return 0.0, 2.0 * math.atan2(y, w)
+    yaw = 2.0 * math.atan2(z, w)   # w = cos(yaw/2) cos(theta/2) >= 0 for |yaw|, |theta| <= pi
+    sz, cz = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+    return yaw, 2.0 * math.atan2(cz * y - sz * x, cz * w + sz * z)
+
+
+def odometry_msg_from_state(t_ns: int, state: Any, yaw_rad: float = 0.0,
+                            yaw_rate_radps: float = 0.0) -> Odometry:
+    """True state [x, x_dot, theta, theta_dot] and the yaw -> ``nav_msgs/Odometry`` (ground truth).
+
+    Pose in ``odom``: position.x = the SAGITTAL x (the distance rolled along the heading, what
+    the controllers regulate and the tuner scores; the world path is ``~/ground_truth_pose``),
+    orientation ``q_z(yaw) q_y(theta)`` (:func:`yaw_pitch_quaternion`). Twist in
+    ``child_frame_id`` = ``base_link`` as nav_msgs/Odometry defines it: linear = the axle velocity
+    in the pitched body frame (:func:`body_velocity`; the yaw does not change it, the axle moves
+    along the heading), angular.y = theta_dot (about +y in both frames) and angular.z = the yaw
+    rate psi_dot itself (the drive contract; its exact base_link component would be
+    ``psi_dot cos(theta)``, angular.x ``-psi_dot sin(theta)``, left 0 here).
+    :func:`odometry_state` and :func:`odometry_yaw` decode it (exactly while the yaw is 0).
     """
     x, x_dot, theta, theta_dot = (float(v) for v in state)
     msg = Odometry()
@@ -183,20 +217,43 @@ def odometry_msg_from_state(t_ns: int, state: Any) -> Odometry:
     msg.header.frame_id = 'odom'
     msg.child_frame_id = 'base_link'
     msg.pose.pose.position.x = x
-    msg.pose.pose.orientation.y, msg.pose.pose.orientation.w = pitch_quaternion_yw(theta)
+    o = msg.pose.pose.orientation
+    o.x, o.y, o.z, o.w = yaw_pitch_quaternion(float(yaw_rad), theta)
     msg.twist.twist.linear.x, msg.twist.twist.linear.z = body_velocity(x_dot, theta)
     msg.twist.twist.angular.y = theta_dot
+    msg.twist.twist.angular.z = float(yaw_rate_radps)
     return msg
 
 
 def odometry_state(msg: Any) -> tuple[float, float, float, float]:
     """Ground-truth ``nav_msgs/Odometry`` -> [x, x_dot, theta, theta_dot] (exact inverse)."""
     q = msg.pose.pose.orientation
-    theta = 2.0 * math.atan2(q.y, q.w)
+    _, theta = quaternion_yaw_pitch(q.x, q.y, q.z, q.w)
     twist = msg.twist.twist
     return (float(msg.pose.pose.position.x),
             world_speed(float(twist.linear.x), float(twist.linear.z), theta), theta,
             float(twist.angular.y))
+
+
+def odometry_yaw(msg: Any) -> tuple[float, float]:
+    """Ground-truth ``nav_msgs/Odometry`` -> (yaw in [-pi, pi], yaw rate), rad, rad/s."""
+    q = msg.pose.pose.orientation
+    return quaternion_yaw_pitch(q.x, q.y, q.z, q.w)[0], float(msg.twist.twist.angular.z)
+
+
+def pose_msg_from_world(t_ns: int, xy_m: tuple[float, float], yaw_rad: float) -> PoseStamped:
+    """World position (x, y) of the axle midpoint and the yaw -> ``PoseStamped`` in ``odom``.
+
+    z = 0 (the ground below the axle, as in ``~/ground_truth``); orientation = the yaw only
+    (``q_z(yaw)``, the heading of the top-down path).
+    """
+    msg = PoseStamped()
+    _set_stamp(msg.header, t_ns)
+    msg.header.frame_id = 'odom'
+    msg.pose.position.x, msg.pose.position.y = float(xy_m[0]), float(xy_m[1])
+    half = 0.5 * math.remainder(float(yaw_rad), 2.0 * math.pi)
+    msg.pose.orientation.z, msg.pose.orientation.w = math.sin(half), math.cos(half)
+    return msg
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -246,6 +303,7 @@ class PlantNode(NumericParametersMixin, Node):
         self._joint_pub = self.create_publisher(JointState, 'joint_states',
                                                 qos_profile_sensor_data)
         self._truth_pub = self.create_publisher(Odometry, '~/ground_truth', TRUTH_QOS)
+        self._pose_pub = self.create_publisher(PoseStamped, '~/ground_truth_pose', TRUTH_QOS)
         self._applied_pub = self.create_publisher(WrenchStamped, '~/applied_torque', TRUTH_QOS)
         self._status_pub = self.create_publisher(String, '~/episode_status', LATCHED)
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
@@ -264,6 +322,7 @@ class PlantNode(NumericParametersMixin, Node):
         self._sent: OrderedDict[int, float] = OrderedDict()
         self._latency_s: list[float] = []
         self._cmd_torque = 0.0
+        self._cmd_yaw = 0.0
         self._cmd_stamp_ns = -1
         self._cmd_wall = -math.inf
         self._timeouts = 0
@@ -339,6 +398,7 @@ class PlantNode(NumericParametersMixin, Node):
         self._sent.clear()
         self._latency_s = []
         self._cmd_torque, self._cmd_stamp_ns, self._cmd_wall = 0.0, -1, -math.inf
+        self._cmd_yaw = 0.0
         self._timeouts = 0
         self._resends = 0
         self._t_first_cmd: float | None = None
@@ -365,7 +425,9 @@ class PlantNode(NumericParametersMixin, Node):
             clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 1_000_000_000)
             self._clock_pub.publish(clock)
         if not resend:
-            self._truth_pub.publish(odometry_msg_from_state(t_ns, sim.state))
+            self._truth_pub.publish(odometry_msg_from_state(t_ns, sim.state, sim.yaw_rad,
+                                                            sim.yaw_rate_radps))
+            self._pose_pub.publish(pose_msg_from_world(t_ns, sim.position_xy_m, sim.yaw_rad))
         if self._scenario is None or self._scenario.sensors.encoders:
             self._joint_pub.publish(joint_state_msg_from_sample(sample))
         self._imu_pub.publish(imu_msg_from_sample(sample, gyro_var=self._gyro_var,
@@ -377,12 +439,13 @@ class PlantNode(NumericParametersMixin, Node):
             while len(self._sent) > 1000:
                 self._sent.popitem(last=False)
 
-    def _advance(self, torque_nm: float) -> None:
-        """Step the core with ``torque_nm`` and publish the next sample (or finish)."""
+    def _advance(self, torque_nm: float, yaw_torque_nm: float = 0.0) -> None:
+        """Step the core with (total, yaw) torque and publish the next sample (or finish)."""
         sim = self._sim
         answered_ns = self._stamp_ns
-        sample = sim.step(float(torque_nm))
-        applied = make_applied(answered_ns, float(sim.applied_torque_nm))
+        sample = sim.step(float(torque_nm), float(yaw_torque_nm))
+        applied = make_applied(answered_ns, float(sim.applied_torque_nm),
+                               float(sim.applied_yaw_torque_nm))
         self._applied_pub.publish(applied)
         self._publish_sample(sample)
         if sim.done:
@@ -451,10 +514,12 @@ class PlantNode(NumericParametersMixin, Node):
     def _on_command(self, msg: WrenchStamped) -> None:
         t_ns = _stamp_ns(msg.header)
         torque = float(msg.wrench.torque.y)
+        yaw = float(msg.wrench.torque.z)
         sent = self._sent.get(t_ns)
-        if not math.isfinite(torque):
-            self.get_logger().warning(f'non-finite torque command {torque!r} ignored',
-                                      throttle_duration_sec=1.0)
+        if not (math.isfinite(torque) and math.isfinite(yaw)):
+            self.get_logger().warning(
+                f'non-finite torque command (y {torque!r}, z {yaw!r}) ignored',
+                throttle_duration_sec=1.0)
             return
         if not self._running or t_ns < self._cmd_stamp_ns or t_ns > self._stamp_ns:
             return  # stale, or an answer to a sample this episode never published
@@ -465,10 +530,10 @@ class PlantNode(NumericParametersMixin, Node):
                 self._t_first_cmd = now  # sample 0 waits for the graph to start: not counted
             else:
                 self._latency_s.append(now - sent)
-        self._cmd_torque, self._cmd_stamp_ns = torque, t_ns
+        self._cmd_torque, self._cmd_yaw, self._cmd_stamp_ns = torque, yaw, t_ns
         self._cmd_wall = time.monotonic()
         if self._mode == 'lockstep' and t_ns == self._stamp_ns:
-            self._advance(torque)
+            self._advance(torque, yaw)
         elif self._mode == 'realtime' and not self._armed:
             # The controller answered sample 0: the wall clock starts now (like a robot held
             # upright until its controller runs), one period after sample 0.
@@ -481,14 +546,14 @@ class PlantNode(NumericParametersMixin, Node):
             return
         timeout = float(self.get_parameter('command_timeout_s').value)
         if time.monotonic() - self._cmd_wall > timeout:
-            torque = 0.0
+            torque = yaw = 0.0
             self._timeouts += 1
             self.get_logger().warning(
                 f'no wheel_torque_cmd for > {timeout} s: applying zero torque',
                 throttle_duration_sec=1.0)
         else:
-            torque = self._cmd_torque
-        self._advance(torque)
+            torque, yaw = self._cmd_torque, self._cmd_yaw
+        self._advance(torque, yaw)
 
     def _on_resend_check(self) -> None:
         if not self._running or self._armed:
@@ -515,12 +580,13 @@ class PlantNode(NumericParametersMixin, Node):
         return response
 
 
-def make_applied(t_ns: int, torque_nm: float) -> WrenchStamped:
-    """Applied torque (after the actuator model) as a stamped wrench."""
+def make_applied(t_ns: int, torque_nm: float, yaw_torque_nm: float = 0.0) -> WrenchStamped:
+    """Applied torque (after the actuator model) as a stamped wrench: y total, z yaw."""
     msg = WrenchStamped()
     _set_stamp(msg.header, t_ns)
     msg.header.frame_id = 'base_link'
     msg.wrench.torque.y = torque_nm
+    msg.wrench.torque.z = yaw_torque_nm
     return msg
 
 
