@@ -17,11 +17,14 @@ Yaw (``yaw_mode``):
 * ``'planar'`` (default, the paper's planar model, the plant today): ``yaw = 0``, ``X = x``,
   ``Y = 0``. Yaw and Y are then assumptions, not measurements: their variances are
   :data:`UNOBSERVED_VARIANCE`.
-* ``'differential'`` (for a plant or robot whose wheels can turn at different speeds):
-  ``yaw = r (phi_rel_R - phi_rel_L) / D`` (the body tilt is the same for both wheels and cancels),
-  ``yaw_rate = r (phi_dot_R - phi_dot_L) / D``; the position integrates the tilt-corrected
-  forward increments ``dx`` along the mid-step heading. With equal wheels ``X`` equals the
-  planar ``x`` up to float rounding of the sum.
+* ``'differential'`` (the plant with its yaw degree of freedom and the robot; the odometry
+  node's default): ``yaw = r (phi_rel_R - phi_rel_L) / D`` (the body tilt is the same for both
+  wheels and cancels; the wheel-angle difference, so the heading does not drift by integrating
+  rates), ``yaw_rate = r (phi_dot_R - phi_dot_L) / D``
+  (:func:`balancebot_control.drive.yaw_rate_from_wheels`); the position integrates the
+  tilt-corrected forward increments ``dx`` along the mid-step heading. Until the heading first
+  differs from 0, ``(X, Y) = (x, 0)`` exactly: with equal wheels it is the planar odometry bit
+  for bit (only the y/yaw variances differ: measured, not assumed).
 
 Covariances (row-major 6x6, order x y z roll pitch yaw; REP-103 axes), first-order:
 
@@ -51,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from balancebot_control.drive import yaw_rate_from_wheels
 from balancebot_control.estimation import EstimationError, WheelOdometry
 
 YAW_MODES = ('planar', 'differential')
@@ -178,6 +182,7 @@ class RobotOdometry:
         self._yaw_prev = 0.0
         self._yaw_offset = 0.0
         self._pos = [0.0, 0.0]
+        self._turned = False
         self.distance_m = 0.0
 
     def update(self, wheel_angle_rad: Sequence[float], wheel_velocity_radps: Sequence[float],
@@ -204,13 +209,16 @@ class RobotOdometry:
             self._pos = [x, 0.0]
         else:
             yaw = r * (float(wheel_angle_rad[1]) - float(wheel_angle_rad[0])) / d
-            yaw_rate = r * (float(wheel_velocity_radps[1]) - float(wheel_velocity_radps[0])) / d
+            yaw_rate = yaw_rate_from_wheels(float(wheel_velocity_radps[0]),
+                                            float(wheel_velocity_radps[1]), r, d)
             if first:
                 # Origin 'start': the first sample is heading 0 (encoders zeroed anywhere).
                 self._yaw_offset = yaw if self.wheel.origin == 'start' else 0.0
-                self._pos = [x, 0.0]      # start on the x axis at the WheelOdometry x
             yaw -= self._yaw_offset
-            if not first:
+            self._turned = self._turned or yaw != 0.0 or self._yaw_prev != 0.0
+            if first or not self._turned:
+                self._pos = [x, 0.0]      # on the x axis at the WheelOdometry x until it turns
+            else:
                 mid = 0.5 * (yaw + self._yaw_prev)
                 self._pos[0] += dx * math.cos(mid)
                 self._pos[1] += dx * math.sin(mid)

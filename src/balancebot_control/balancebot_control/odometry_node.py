@@ -93,9 +93,10 @@ class OdometryNode(NumericParametersMixin, SampleInputsMixin, Node):
         self.declare_parameter('odometry_origin', 'encoder', descriptor(
             'encoder: x = 0 at the encoder zero (the simulator); start: the first sample is the '
             "scenario's initial x (encoders zeroed at power-on).", read_only=True))
-        self.declare_parameter('yaw_mode', 'planar', descriptor(
-            'planar: yaw 0 (the planar model, equal wheels); differential: yaw and the '
-            'position integrated from the two wheel angles.', read_only=True))
+        self.declare_parameter('yaw_mode', 'differential', descriptor(
+            'differential: yaw from the two wheel angles, position integrated along it (the '
+            "plant and the robot turn); planar: yaw 0, y 0 assumed (the paper's planar model, "
+            'their variances "unknown").', read_only=True))
         self.declare_parameter('odom_frame', 'odom', descriptor(
             'Frame of the pose (header.frame_id).', read_only=True))
         self.declare_parameter('base_frame', 'base_link', descriptor(

@@ -110,6 +110,28 @@ def test_differential_drives_a_circle_of_the_expected_radius():
     assert out.yaw_rate_radps == pytest.approx(R * (w_r - w_l) / D)
 
 
+def test_differential_follows_the_turning_simulator():
+    """The plant turning (H1's yaw DOF): heading and world path from the encoders."""
+    scenario = load_scenario('case1', {'initial_state': {'theta_deg': 0.0}})
+    sim = Simulator(scenario)
+    est = StateEstimator(scenario)
+    odo = RobotOdometry(R, D, x0_m=scenario.initial_state.x_m, yaw_mode='differential')
+    sample = sim.sample
+    for _ in range(300):
+        obs = est.update(sample)
+        out = odo.update(sample.wheel_angle_rad, sample.wheel_velocity_rad_s, obs.theta_rad,
+                         obs.theta_dot_radps)
+        # Encoder quantization: one count of 2 pi / 2200 on one wheel is r/D of that in yaw.
+        assert abs(out.yaw_rad - sim.yaw_rad) <= 2 * math.pi / 2200 * R / D + 1e-12
+        assert math.dist((out.x_m, out.y_m), sim.position_xy_m) < 5e-3
+        # Balance (a PD on the estimate), roll forward slowly and turn left.
+        sample = sim.step(15 * obs.theta_rad + 1.5 * obs.theta_dot_radps
+                          + 0.3 * (0.2 - obs.x_dot_mps), 0.004)
+    assert not sim.fallen
+    assert sim.yaw_rad > 3.0 and abs(sim.position_xy_m[1]) > 0.01   # it really turned
+    assert out.yaw_rate_radps == pytest.approx(sim.yaw_rate_radps, abs=0.05)
+
+
 def test_differential_with_equal_wheels_is_the_planar_odometry():
     planar = RobotOdometry(R, D)
     diff = RobotOdometry(R, D, yaw_mode='differential')
@@ -121,7 +143,7 @@ def test_differential_with_equal_wheels_is_the_planar_odometry():
         a, b = planar.update((phi, phi), (1.0, 1.0), theta, 0.0), diff.update(
             (phi, phi), (1.0, 1.0), theta, 0.0)
         assert b.yaw_rad == 0.0 and b.y_m == 0.0
-        assert b.x_m == pytest.approx(a.x_m, abs=1e-12)
+        assert b.x_m == a.x_m   # bit for bit until the heading first changes
 
 
 def test_start_origin_zeroes_position_and_heading():

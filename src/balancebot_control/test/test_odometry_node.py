@@ -85,7 +85,8 @@ def _setup(ctx, ex, probe, **params):
 def test_odom_pairs_by_stamp_and_matches_the_core(ros):
     ctx, ex, probe = ros
     node, imu, joints, got = _setup(ctx, ex, probe)
-    core = RobotOdometry(0.04, 0.14, noise=node.odometry.noise)
+    core = RobotOdometry(0.04, 0.14, noise=node.odometry.noise, yaw_mode='differential')
+    assert node.odometry.yaw_mode == 'differential'   # the node's default: the plant turns
     samples = [(k * 10 * MS, 0.05 * k, 0.3, (2.0 * k, 2.0 * k), (20.0, 20.0)) for k in range(5)]
     for t, theta, rate, angle, wrate in samples:
         joints.publish(_joints(t, angle, wrate))   # joints first, imu second: still paired
@@ -107,6 +108,33 @@ def test_odom_pairs_by_stamp_and_matches_the_core(ros):
                                       est.twist_covariance)
         assert msg.pose.covariance[4 * 6 + 4] == pytest.approx(1e-6)   # pitch: the filter's P
     assert got[-1].pose.pose.position.x == pytest.approx(0.04 * (8.0 + 0.2))
+
+
+def test_odom_heading_from_the_wheel_difference(ros):
+    """The right wheel ahead: a left turn, yaw > 0, y > 0, twist angular.z = the yaw rate."""
+    ctx, ex, probe = ros
+    node, imu, joints, got = _setup(ctx, ex, probe)
+    r, d = 0.04, 0.14
+    w_l, w_r = 10.0, 14.0
+    for k in range(20):
+        t = k * 10 * MS
+        joints.publish(_joints(t, (w_l * k * 0.01, w_r * k * 0.01), (w_l, w_r)))
+        imu.publish(_imu(t, 0.0, 0.0))
+        assert _spin_until(ex, lambda t=t: any(stamp_key(m.header) == t for m in got))
+    last = got[-1]
+    yaw_rate = r * (w_r - w_l) / d
+    assert last.twist.twist.angular.z == pytest.approx(yaw_rate)
+    o = last.pose.pose.orientation
+    yaw = math.atan2(2 * (o.x * o.y + o.z * o.w), 1 - 2 * (o.y * o.y + o.z * o.z))
+    assert yaw == pytest.approx(yaw_rate * 0.19)
+    p = last.pose.pose.position
+    # An arc of radius D/2 (wR + wL)/(wR - wL) from the origin heading +x, turning left.
+    radius = 0.5 * d * (w_r + w_l) / (w_r - w_l)
+    assert p.y > 0.0
+    assert math.hypot(p.x, p.y - radius) == pytest.approx(radius, rel=1e-4)
+    cov = np.reshape(last.pose.covariance, (6, 6))
+    assert 0.0 < cov[5, 5] < 1.0 and 0.0 < cov[1, 1] < 1.0     # measured, not "unknown"
+    assert node.published == 20
 
 
 def test_repeated_stamp_is_not_published_twice_and_time_going_back_restarts(ros):
@@ -160,7 +188,7 @@ def test_parameters_are_validated_and_noise_is_live(ros):
     assert not res.successful
     res = node.set_parameters([Parameter('slip_variance_per_m', value=2)])[0]   # int accepted
     assert res.successful and node.odometry.noise.slip_variance_per_m == 2.0
-    assert not node.set_parameters([Parameter('yaw_mode', value='differential')])[0].successful
+    assert not node.set_parameters([Parameter('yaw_mode', value='planar')])[0].successful
     with pytest.raises(ValueError, match='yaw_mode'):
         OdometryNode('odometry_bad', context=ctx,
                      parameter_overrides=[Parameter('yaw_mode', value='spin')])
