@@ -17,7 +17,8 @@ scenario with the seed, ``controller_rng(seed)``) and handed to
 implementation runs through :class:`LoopBatchController` (each scalar ``compute`` in turn, so
 still exact). Episodes that fall or reach their horizon are finalized (fall row kept, exactly as
 the scalar runner) and dropped from the batch (compaction). Jobs whose estimator cannot be
-batched (``accel_compensation``) run through ``run_episode``.
+batched (``accel_compensation``) and jobs whose scenario drives (a ``drive`` profile: the batched
+plant has no yaw) run through ``run_episode``.
 
 Not recorded (the scalar runner records them): ``controller_time_us`` (NaN: per-step compute
 time is measured by the scalar path, the figure compared with the paper), controller telemetry
@@ -45,6 +46,7 @@ from balancebot_tuner.episode import (
     _check_seed,
     controller_rng,
     run_episode,
+    scenario_drives,
     with_seed,
 )
 
@@ -235,6 +237,12 @@ def run_batch(jobs: Sequence[EpisodeJob | Sequence[Any]], *,
         if not isinstance(job.controller, str):
             msg = f'episode job {i}: controller must be a registry name, got {job.controller!r}'
             raise EpisodeError(msg)
+        if scenario_drives(job.scenario) or scenario_drives(job.plant_scenario):
+            results[i] = run_episode(job.scenario, job.controller, job.seed,
+                                     dict(job.controller_options or {}),
+                                     dict(job.estimator_options or {}),
+                                     plant_scenario=job.plant_scenario)
+            continue
         prepared = _prepare(i, job)
         if not batchable(prepared.estimator):
             results[i] = run_episode(job.scenario, job.controller, prepared.seed,

@@ -176,12 +176,13 @@ def format_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 def user_errors() -> tuple[type[BaseException], ...]:
     """Exception classes reported as ``error: message`` (exit 2) instead of a traceback."""
+    from balancebot_control.drive import DriveError
     from balancebot_control.estimation import EstimationError
     from balancebot_control.interfaces import ControllerError
     from balancebot_sim.scenario import ScenarioError
 
     errors: list[type[BaseException]] = [CliError, ControllerError, ScenarioError,
-                                         EstimationError, OSError]
+                                         EstimationError, DriveError, OSError]
     try:
         from balancebot_tuner.episode import EpisodeError
         from balancebot_tuner.executors import ExecutorError

@@ -22,6 +22,19 @@ set points are its ``x_ref_m``/``theta_ref_deg``); ``plant_scenario`` (default: 
 TRUE plant, actuator, sensors, noise and disturbances that are simulated, and the trajectory's
 ``scenario``. A mismatch study changes only ``plant_scenario`` (``evaluate --mismatch``).
 
+Driving (issue #13; docs/metrics.md, "Driving"): when the DESIGN scenario has a ``drive``
+profile, the runner plays it as the cmd_vel. At sample k it reads the command in force at t_k
+(``scenario.drive_command_at``), shapes it (:class:`~balancebot_control.drive.VelocityShaper`,
+reset at ``x_ref_m``; sample 0 uses the reset reference, sample k >= 1 the reference advanced by
+``Ts`` toward the command at t_k), passes ``Reference(x_ref, theta_ref, x_dot_ref,
+x_drive = x_ref - x_ref_m)`` to the controller, runs the
+:class:`~balancebot_control.drive.YawRateController` on the measured yaw rate (encoders:
+:func:`~balancebot_control.drive.yaw_rate_from_wheels` on the sampled wheel speeds; the gyro's z
+when ``sensors.encoders`` is false), limits ``dtau`` to the headroom the total torque leaves under
+the design scenario's torque limit (:func:`~balancebot_control.drive.limit_yaw_torque`) and calls
+``Simulator.step(u, dtau)``. Without a profile nothing of this runs: the trajectory is the planar
+one, bit for bit.
+
 ``controller_time_us`` is the wall-clock time of ``controller.compute`` alone (perf_counter_ns),
 the figure compared with the paper's Table 3 computation time; the runner's own overhead per step
 is measured by bench/ (see docs/metrics.md).
@@ -36,6 +49,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from balancebot_control.drive import (
+    DriveLimits,
+    VelocityShaper,
+    YawRateController,
+    limit_yaw_torque,
+    yaw_rate_from_wheels,
+)
 from balancebot_control.estimation import StateEstimator
 from balancebot_control.interfaces import Controller, Reference
 from balancebot_control.registry import make_controller
@@ -69,6 +89,14 @@ class Trajectory:
     gyro_bias_est_radps : (N,) the estimator's gyro bias estimate.
     design_scenario : the scenario the controller and estimator were built from (module doc);
         the same as ``scenario`` without a mismatch.
+    drive_cmd : (N, 2) the raw drive profile at t_k: speed (m/s), yaw rate (rad/s).
+    drive_ref : (N, 3) the shaped reference used at t_k: x_ref (m), speed (m/s), yaw rate (rad/s).
+    yaw_rad, yaw_rate_radps : (N,) true yaw and yaw rate (rad, rad/s; + = left).
+    yaw_rate_meas_radps : (N,) the yaw rate the yaw loop measured (encoders or gyro z), rad/s.
+    yaw_torque_cmd_nm, yaw_torque_applied_nm : (N,) differential torque ``tau_R - tau_L``
+        commanded / applied over [t_k, t_k + Ts), N*m.
+    position_xy_m : (N, 2) true world position of the axle midpoint (start frame), m.
+    The drive arrays are empty (size 0) for a scenario without a drive profile.
     """
 
     scenario: Any
@@ -87,6 +115,19 @@ class Trajectory:
     final_state: NDArray[np.float64] = field(default_factory=lambda: np.zeros(4))
     gyro_bias_est_radps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     design_scenario: Any = None
+    drive_cmd: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    drive_ref: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    yaw_rad: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    yaw_rate_radps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    yaw_rate_meas_radps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    yaw_torque_cmd_nm: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    yaw_torque_applied_nm: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    position_xy_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+
+    @property
+    def drives(self) -> bool:
+        """True when the episode played a drive profile (the drive arrays are filled)."""
+        return self.drive_ref.shape[0] > 0
 
     def __len__(self) -> int:
         """Number of rows N."""
@@ -108,6 +149,52 @@ def _check_seed(seed: Any) -> int:
 def with_seed(scenario: Any, seed: int) -> Any:
     """``scenario`` with ``seed`` (the same object when it already has it)."""
     return scenario if seed == scenario.seed else dataclasses.replace(scenario, seed=seed)
+
+
+def scenario_drives(scenario: Any) -> bool:
+    """True when ``scenario`` has a non-empty ``drive`` profile (the runner then drives)."""
+    return bool(getattr(scenario, 'drive', ()))
+
+
+class _Driver:
+    """The runner's drive side: profile -> shaped reference, measured yaw rate -> dtau."""
+
+    def __init__(self, scenario: Any, theta_ref_rad: float) -> None:
+        self.scenario = scenario
+        self.ts = float(scenario.sample_time_s)
+        self.x_ref0 = float(scenario.x_ref_m)
+        self.theta_ref = theta_ref_rad
+        self.shaper = VelocityShaper(DriveLimits(), x_ref0_m=self.x_ref0)
+        self.limit = float(scenario.actuator.torque_limit_nm)
+        self.yaw = YawRateController(torque_limit_nm=self.limit)
+        plant = scenario.plant
+        self.r = float(plant.wheel_radius_m)
+        self.d = float(plant.wheel_base_m)
+        self.encoders = bool(scenario.sensors.encoders)
+
+    def reference(self, k: int, t_s: float) -> tuple[tuple[float, float], Any]:
+        """Raw command at t_s and the shaped reference of sample ``k`` (module doc)."""
+        cmd = self.scenario.drive_command_at(t_s)
+        ref = self.shaper.reference if k == 0 else self.shaper.update(cmd[0], cmd[1], self.ts)
+        return cmd, ref
+
+    def controller_reference(self, ref: Any) -> Reference:
+        """The controller's :class:`Reference` for a shaped drive reference."""
+        return Reference(x_m=ref.x_m, theta_rad=self.theta_ref, x_dot_mps=ref.x_dot_mps,
+                         x_drive_m=ref.x_m - self.x_ref0)
+
+    def measured_yaw_rate(self, sample: Any) -> float:
+        """Encoder yaw rate (wheel speeds are (left, right)); gyro z without encoders."""
+        if self.encoders:
+            left, right = sample.wheel_velocity_rad_s
+            return yaw_rate_from_wheels(left, right, self.r, self.d)
+        return float(sample.gyro_radps[2])
+
+    def yaw_torque(self, yaw_rate_ref: float, measured: float, total: float) -> float:
+        """The differential torque within the headroom the total leaves (anti-windup sees it)."""
+        headroom = max(0.0, self.limit - abs(total))
+        dtau = self.yaw.step(yaw_rate_ref, measured, self.ts, torque_limit_nm=headroom)
+        return limit_yaw_torque(total, dtau, self.limit)
 
 
 def run_episode(scenario: Any, controller: Controller | str, seed: int | None = None,
@@ -153,6 +240,12 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
     telemetry_fn = getattr(ctrl, 'telemetry', None)
     tel: dict[str, NDArray[np.float64]] = {}
     ref = Reference(x_m=scenario.x_ref_m, theta_rad=math.radians(scenario.theta_ref_deg))
+    driver = _Driver(scenario, ref.theta_rad) if scenario_drives(scenario) else None
+    if driver is not None:
+        d_cmd = np.zeros((n_max, 2))
+        d_ref = np.zeros((n_max, 3))
+        d_yaw = np.zeros((n_max, 5))   # yaw, yaw rate, measured yaw rate, dtau cmd, applied
+        d_xy = np.zeros((n_max, 2))
     clock = time.perf_counter_ns
     estimate = estimator.update
     compute = ctrl.compute
@@ -170,6 +263,15 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
         gyro_m[n] = sample.gyro_radps
         wa_m[n] = sample.wheel_angle_rad
         wv_m[n] = sample.wheel_velocity_rad_s
+        if driver is not None:
+            cmd, dref = driver.reference(n, sample.t_s)
+            ref = driver.controller_reference(dref)
+            d_cmd[n] = cmd
+            d_ref[n] = (dref.x_m, dref.x_dot_mps, dref.yaw_rate_radps)
+            d_yaw[n, 0] = sim.yaw_rad
+            d_yaw[n, 1] = sim.yaw_rate_radps
+            d_yaw[n, 2] = driver.measured_yaw_rate(sample)
+            d_xy[n] = sim.position_xy_m
         if fallen or n >= steps:
             break
         t0 = clock()
@@ -187,7 +289,13 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
             raise EpisodeError(msg)
         u_cmd[n] = u
         u_prev = u
-        sample = sim.step(u)
+        if driver is None:
+            sample = sim.step(u)
+        else:
+            dtau = driver.yaw_torque(dref.yaw_rate_radps, d_yaw[n, 2], u)
+            d_yaw[n, 3] = dtau
+            sample = sim.step(u, dtau)
+            d_yaw[n, 4] = sim.applied_yaw_torque_nm
         u_app[n] = sim.applied_torque_nm
         n += 1
         fallen = sim.fallen
@@ -197,6 +305,14 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
     # a fall keeps the fall sample as its last row.
     rows = n + 1 if fallen else n
     telemetry = {key: arr[:rows].copy() for key, arr in tel.items()}
+    drive: dict[str, Any] = {}
+    if driver is not None:
+        drive = {'drive_cmd': d_cmd[:rows].copy(), 'drive_ref': d_ref[:rows].copy(),
+                 'yaw_rad': d_yaw[:rows, 0].copy(), 'yaw_rate_radps': d_yaw[:rows, 1].copy(),
+                 'yaw_rate_meas_radps': d_yaw[:rows, 2].copy(),
+                 'yaw_torque_cmd_nm': d_yaw[:rows, 3].copy(),
+                 'yaw_torque_applied_nm': d_yaw[:rows, 4].copy(),
+                 'position_xy_m': d_xy[:rows].copy()}
     return Trajectory(
         scenario=plant, controller_name=str(getattr(ctrl, 'name', type(ctrl).__name__)),
         seed=seed, t_s=t[:rows].copy(), state=state[:rows].copy(), estimate=est[:rows].copy(),
@@ -205,4 +321,4 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
         controller_time_us=dt_us[:rows].copy(), telemetry=telemetry,
         measurements={k: v[:rows].copy() for k, v in meas.items()},
         final_state=final_state, gyro_bias_est_radps=bias[:rows].copy(),
-        design_scenario=scenario)
+        design_scenario=scenario, **drive)

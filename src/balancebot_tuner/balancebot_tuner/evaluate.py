@@ -9,7 +9,8 @@ Usage::
     {"controller": "lqr", "scenario": "case1", "seeds": 20, "seed_list": [0, ...],
      "fell": 0, "fall_seeds": [], "band_deg": 2.0, "hold_s": 0.5, "options": {},
      "tilt_rmse_deg": {"mean": ..., "std": ..., "worst": ..., "n": 20}, ... (every metric of
-     balancebot_tuner.metrics), "step_time_us": <mean controller compute per step, us>,
+     balancebot_tuner.metrics; with a drive scenario also velocity_rmse_mps and
+     yaw_rate_rmse_dps), "step_time_us": <mean controller compute per step, us>,
      "step_time_p99_us": ..., "episode_wall_s": ...}
 
 Without ``--json`` a readable table. Errors (unknown controller or scenario, bad option) print
@@ -21,7 +22,8 @@ built from the un-perturbed scenario (design model vs true plant, balancebot_tun
 ``--engine batch|scalar`` and ``--executor process|dask`` / ``--workers`` / ``--scheduler``
 choose how the episodes run (balancebot_tuner.executors; identical metrics). The per-step
 compute time is always measured on scalar episodes in this process (with the batch engine on
-one extra episode, the first seed): it is the figure compared with the paper.
+one extra episode, the first seed): it is the figure compared with the paper. A drive scenario
+runs on the scalar engine (with a note; ``--engine batch`` is then an error).
 """
 
 from __future__ import annotations
@@ -40,11 +42,17 @@ from balancebot_node_helpers.cli import ArgumentParser
 
 from balancebot_tuner import cli
 from balancebot_tuner.batch_episode import EpisodeJob
-from balancebot_tuner.episode import run_episode
-from balancebot_tuner.executors import add_executor_arguments, map_episodes, open_executor
+from balancebot_tuner.episode import run_episode, scenario_drives
+from balancebot_tuner.executors import (
+    add_executor_arguments,
+    engine_for,
+    map_episodes,
+    open_executor,
+)
 from balancebot_tuner.metrics import (
     DEFAULT_BAND_DEG,
     DEFAULT_HOLD_S,
+    DRIVE_METRIC_NAMES,
     METRIC_NAMES,
     aggregate,
     episode_metrics,
@@ -120,8 +128,9 @@ def evaluate(controller: str, scenario: Any, seeds: Sequence[int],
         'mismatch': dict(mismatch or {}),
         'engine': engine,
     }
-    for key in METRIC_NAMES:
-        out[key] = agg[key]
+    names = (*METRIC_NAMES, *DRIVE_METRIC_NAMES) if scenario_drives(scenario) else METRIC_NAMES
+    for key in names:
+        out[key] = agg.get(key, {'mean': None, 'std': None, 'worst': None, 'n': 0})
     out['step_time_us'] = float(all_times.mean()) if all_times.size else None
     out['step_time_p99_us'] = float(np.percentile(all_times, 99)) if all_times.size else None
     out['episode_wall_s'] = wall / max(len(seeds), 1)
@@ -137,7 +146,8 @@ def format_summary(result: Mapping[str, Any]) -> str:
             + (f"  mismatch {result['mismatch']}" if result.get('mismatch') else ''))
     rows = []
     first = ('tilt_rmse_deg', 'x_rms_m', 'effort_integral_nms')   # RMSE with drift and effort
-    for key in (*first, *(k for k in METRIC_NAMES if k not in first)):
+    drive = tuple(k for k in DRIVE_METRIC_NAMES if k in result)
+    for key in (*drive, *first, *(k for k in METRIC_NAMES if k not in first)):
         m = result[key]
         rows.append([key, m['mean'], m['std'], m['worst'], m['n']])
     table = cli.format_table(['metric', 'mean', 'std', 'worst', 'n'], rows)
@@ -189,10 +199,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         options = cli.parse_options(args.options, 'controller option')
         est = cli.parse_options(args.estimator_options, 'estimator option')
         mismatch = cli.parse_options(args.mismatch, 'mismatch')
+        engine = engine_for(args.engine, args.engine_explicit, [scenario], PROG)
         with open_executor(args.executor, args.workers, args.scheduler) as executor:
             result = evaluate(args.controller, scenario, seeds, options, band_deg=args.band_deg,
                               hold_s=args.hold_s, estimator_options=est, mismatch=mismatch,
-                              engine=args.engine, executor=executor,
+                              engine=engine, executor=executor,
                               workers=args.workers or 1)
         print(cli.dump_json(result) if args.json else format_summary(result))
         return 0

@@ -1,7 +1,9 @@
 """Where episodes run: engine (batched or scalar) and executor (process pool or a Dask cluster).
 
 * ``--engine batch|scalar``: :func:`balancebot_tuner.batch_episode.run_batch` (default; same
-  trajectories to 1e-9, many times faster) or one ``run_episode`` per job.
+  trajectories to 1e-9, many times faster) or one ``run_episode`` per job. A scenario with a
+  drive profile (issue #13) always runs scalar (the batched plant has no yaw): by default with a
+  note on stderr (:func:`engine_for`), an explicit ``--engine batch`` is an error.
 * ``--executor process|dask``, ``--workers N``, ``--scheduler ADDRESS``: a local
   ``ProcessPoolExecutor`` (``--workers 1``: in this process), or Dask: ``--scheduler
   tcp://host:8786`` connects to a running cluster, without it a ``distributed.LocalCluster``
@@ -23,6 +25,7 @@ import argparse
 import contextlib
 import logging
 import os
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from typing import Any
@@ -36,12 +39,24 @@ class ExecutorError(ValueError):
     """Invalid engine/executor choice, or a cluster running other code; names it."""
 
 
+class _EngineAction(argparse.Action):
+    """Stores ``--engine`` and records that it was given (``engine_explicit``)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        del parser, option_string
+        setattr(namespace, self.dest, values)
+        namespace.engine_explicit = True
+
+
 def add_executor_arguments(parser: argparse.ArgumentParser, *, workers: bool = True,
                            default_workers: int | None = None) -> None:
     """Add ``--engine``, ``--executor``, ``--scheduler`` (and ``--workers`` unless present)."""
     parser.add_argument('--engine', choices=ENGINES, default=DEFAULT_ENGINE,
+                        action=_EngineAction,
                         help='batch: episodes stepped together as arrays (default, same '
-                        'results); scalar: one episode at a time')
+                        'results; drive scenarios run scalar); scalar: one episode at a time')
+    parser.set_defaults(engine_explicit=False)
     parser.add_argument('--executor', choices=EXECUTORS, default='process',
                         help='process: local process pool (default); dask: a Dask cluster')
     parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
@@ -50,6 +65,27 @@ def add_executor_arguments(parser: argparse.ArgumentParser, *, workers: bool = T
     if workers:
         parser.add_argument('--workers', type=int, default=default_workers,
                             help='worker processes (default: cpu count)')
+
+
+def engine_for(engine: str, explicit: bool, scenarios: Sequence[Any], prog: str) -> str:
+    """The engine to use for ``scenarios``; drive scenarios need the scalar one (module doc).
+
+    Returns ``engine``: with the default batch engine the drive scenarios' episodes run scalar
+    anyway (:func:`balancebot_tuner.batch_episode.run_batch`), and a note says so on stderr; an
+    explicit ``--engine batch`` with a drive scenario raises :class:`ExecutorError`.
+    """
+    from balancebot_tuner.episode import scenario_drives
+
+    driving = [str(getattr(s, 'name', s)) for s in scenarios if scenario_drives(s)]
+    if engine != 'batch' or not driving:
+        return engine
+    if explicit:
+        msg = (f'--engine batch: scenario {", ".join(driving)} drives (a drive profile) and the '
+               'batched engine has no yaw; use --engine scalar (or leave --engine out)')
+        raise ExecutorError(msg)
+    print(f'{prog}: note: scenario {", ".join(driving)} drives; its episodes run on the scalar '
+          'engine (the batched engine has no yaw)', file=sys.stderr)
+    return engine
 
 
 def check_choice(engine: str, executor: str) -> None:

@@ -5,6 +5,13 @@ estimate), the tilt error ``e = theta - theta_ref`` in degrees, and the sample t
 Undefined values (e.g. no settling before the first impulse, no impulse in the scenario) are
 ``None`` so that the dicts are JSON-ready. Lower is better for every numeric metric, so the
 "worst" of an aggregate is the maximum.
+
+Driving (a trajectory with a drive profile, ``traj.drives``): two more metrics,
+:data:`DRIVE_METRIC_NAMES` (absent for a planar trajectory), compare the TRUE forward speed
+``x_dot`` and yaw rate with the RAW commanded profile, leaving out the samples within
+:data:`DRIVE_SETTLE_S` after each command (the shaper's ramp and the loop's transient); and
+``x_rms_m`` / ``final_drift_m`` measure the tracking error ``x - x_ref(t)`` against the moving
+(shaped) position reference instead of the fixed ``x_ref_m``.
 """
 
 from __future__ import annotations
@@ -26,6 +33,10 @@ METRIC_NAMES = (
     'effort_integral_nms', 'u_rms_nm', 'u_max_nm',
     'saturation_fraction', 'final_drift_m', 'x_rms_m', 'fall_time_s',
 )
+#: Metrics of a driven trajectory only (module doc).
+DRIVE_METRIC_NAMES = ('velocity_rmse_mps', 'yaw_rate_rmse_dps')
+#: Samples within this time after each drive command are not scored, s.
+DRIVE_SETTLE_S = 1.0
 
 
 class MetricsError(ValueError):
@@ -58,6 +69,34 @@ def _dwell_index(outside: NDArray[np.bool_], hold: int) -> int | None:
     ok = (cs[stop] - cs[k]) == 0
     idx = np.flatnonzero(ok)
     return None if idx.size == 0 else int(idx[0])
+
+
+def drive_mask(t_s: NDArray[np.float64], change_times: Sequence[float],
+               settle_s: float = DRIVE_SETTLE_S) -> NDArray[np.bool_]:
+    """Samples scored by the drive metrics: not within ``[t_c, t_c + settle_s)`` of a command."""
+    t = np.asarray(t_s, dtype=float)
+    keep = np.ones(t.shape, dtype=bool)
+    for tc in change_times:
+        keep &= ~((t >= float(tc) - 1e-9) & (t < float(tc) + settle_s - 1e-9))
+    return keep
+
+
+def drive_metrics(traj: Any, settle_s: float = DRIVE_SETTLE_S) -> dict[str, float | None]:
+    """``velocity_rmse_mps`` and ``yaw_rate_rmse_dps`` of a driven trajectory (module doc).
+
+    RMS over the scored samples (:func:`drive_mask`) of ``x_dot - v_cmd`` (m/s) and of the true
+    yaw rate minus the commanded one (deg/s); None when no sample is scored (e.g. an early fall).
+    """
+    t = np.asarray(traj.t_s, dtype=float)
+    cmd = np.asarray(traj.drive_cmd, dtype=float)
+    sc = getattr(traj, 'design_scenario', None) or traj.scenario
+    keep = drive_mask(t, sc.drive_change_times, settle_s)
+    if not np.any(keep):
+        return dict.fromkeys(DRIVE_METRIC_NAMES)
+    v_err = np.asarray(traj.state, dtype=float)[keep, 1] - cmd[keep, 0]
+    w_err = np.degrees(np.asarray(traj.yaw_rate_radps, dtype=float)[keep] - cmd[keep, 1])
+    return {'velocity_rmse_mps': float(np.sqrt(np.mean(v_err**2))),
+            'yaw_rate_rmse_dps': float(np.sqrt(np.mean(w_err**2)))}
 
 
 def episode_metrics(traj: Any, band_deg: float = DEFAULT_BAND_DEG,
@@ -146,8 +185,15 @@ def episode_metrics(traj: Any, band_deg: float = DEFAULT_BAND_DEG,
     else:
         effort = u_rms = u_max = sat = 0.0
     final = np.asarray(getattr(traj, 'final_state', state[-1]), dtype=float)
-    x_err = state[:, 0] - float(sc.x_ref_m)
-    return {
+    drives = bool(getattr(traj, 'drives', False))
+    if drives:   # the moving reference (module doc); the final one is the last row's
+        x_ref = np.asarray(traj.drive_ref, dtype=float)[:, 0]
+        x_err = state[:, 0] - x_ref
+        final_drift = float(abs(final[0] - x_ref[-1]))
+    else:
+        x_err = state[:, 0] - float(sc.x_ref_m)
+        final_drift = float(abs(final[0] - float(sc.x_ref_m)))
+    out = {
         'tilt_rmse_deg': float(np.sqrt(np.mean(e**2))),
         'max_abs_tilt_deg': float(np.max(abs_e)),
         'settling_time_s': settling,
@@ -160,11 +206,14 @@ def episode_metrics(traj: Any, band_deg: float = DEFAULT_BAND_DEG,
         'u_rms_nm': u_rms,
         'u_max_nm': u_max,
         'saturation_fraction': sat,
-        'final_drift_m': float(abs(final[0] - float(sc.x_ref_m))),
+        'final_drift_m': final_drift,
         'x_rms_m': float(np.sqrt(np.mean(x_err**2))),
         'fell': fallen,
         'fall_time_s': None if not fallen else traj.fall_time_s,
     }
+    if drives:
+        out.update(drive_metrics(traj))
+    return out
 
 
 def aggregate(metrics: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
@@ -180,7 +229,8 @@ def aggregate(metrics: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
         raise MetricsError(msg)
     out: dict[str, Any] = {'episodes': len(items),
                            'fell': int(sum(bool(m.get('fell', False)) for m in items))}
-    keys: list[str] = [k for k in METRIC_NAMES if any(k in m for m in items)]
+    names = (*METRIC_NAMES, *DRIVE_METRIC_NAMES)
+    keys: list[str] = [k for k in names if any(k in m for m in items)]
     keys += sorted({k for m in items for k in m} - set(keys) - {'fell'})
     for key in keys:
         vals = [m.get(key) for m in items]
