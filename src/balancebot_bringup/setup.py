@@ -39,7 +39,7 @@ setup(
             'tune_service = balancebot_bringup.tune_service:main',
             'hil = balancebot_bringup.hil:main',
             'live_view = balancebot_bringup.live_view_node:main',
-            'teleop_keyboard = balancebot_bringup.teleop_keyboard:main',
+            'teleop_keyboard = balancebot_bringup.teleop_keyboard_node:main',
         ],
     },
 )

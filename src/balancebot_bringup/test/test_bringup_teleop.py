@@ -81,7 +81,7 @@ def test_executable_publishes_keys_at_10_hz_and_zero_after_release_and_on_exit()
         got = probe.listen(Twist, 'cmd_vel', command_qos())
         ex.add_node(probe.node)
         proc = subprocess.Popen(
-            [sys.executable, '-m', 'balancebot_bringup.teleop_keyboard'],
+            [sys.executable, '-m', 'balancebot_bringup.teleop_keyboard_node'],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             env=dict(os.environ))
         try:
@@ -118,3 +118,40 @@ def test_executable_publishes_keys_at_10_hz_and_zero_after_release_and_on_exit()
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
+
+
+@pytest.mark.ros
+def test_on_a_terminal_keys_need_no_enter_and_ctrl_c_quits_with_a_zero_twist():
+    import pty
+    import termios
+
+    from balancebot_bringup.testing import Probe, ros_context, spin_until
+    from balancebot_control.ros_conversions import command_qos
+    from geometry_msgs.msg import Twist
+
+    master, slave = pty.openpty()
+    before = termios.tcgetattr(slave)
+    with ros_context() as (ctx, ex):
+        probe = Probe(ctx)
+        got = probe.listen(Twist, 'cmd_vel', command_qos())
+        ex.add_node(probe.node)
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'balancebot_bringup.teleop_keyboard_node'],
+            stdin=slave, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            assert spin_until(ex, lambda: len(got) >= 2, 30.0)
+            os.write(master, b'j')                 # no Enter: cbreak mode
+            assert spin_until(ex, lambda: any(m.angular.z > 0 for m in got), 5.0)
+            os.write(master, b'\x03')              # Ctrl-C as a key: quit through the loop
+            proc.wait(timeout=20.0)
+            n = len(got)
+            spin_until(ex, lambda: len(got) > n + 2, 2.0)
+            assert proc.returncode == 0
+            assert got[-1].linear.x == 0.0 and got[-1].angular.z == 0.0
+            assert termios.tcgetattr(slave) == before   # terminal settings restored
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            os.close(master)
+            os.close(slave)

@@ -4,6 +4,14 @@
 (tilt-corrected wheel odometry, :class:`balancebot_control.estimation.WheelOdometry`) -> ``u_x``.
 Outputs are geometry_msgs/WrenchStamped (torque.y, N*m) stamped with the sample they answer.
 
+Driving (issue #13, :mod:`balancebot_control.drive_ros`): the nodes that use the wheel odometry
+(the wheel branch, and the tilt branch's lean loop) follow ``drive/reference`` of the ``drive``
+node by stamp: x_ref and v_ref replace the scenario's x_ref (the ``reference`` parameter of the
+wheel branch then has no effect), the lean loop sees ``x_dot - v_ref``, and the wheel branch
+:func:`balancebot_control.learning.wheel_branch_inputs` with ``x_drive = x_ref - x_ref_m`` (as the
+core controller). A stale reference (``drive_timeout_s``, 0.5 s) holds the last x_ref with v_ref
+0; without any ``drive/reference`` the nodes behave exactly as before.
+
 The node builds the registry's two-branch controller (:func:`balancebot_control.registry.
 make_controller`, ``learner`` = dflc | dflc-literal | t1fnn | fcmac, optional ``eta_file``) for the
 scenario and seed, resets it with the episode runner's controller generator and runs only its own
@@ -26,8 +34,9 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
+from balancebot_control.drive_ros import DriveInputsMixin
 from balancebot_control.estimation import WheelOdometry
-from balancebot_control.learning import ETA_BOUNDS, LEARNERS
+from balancebot_control.learning import ETA_BOUNDS, LEARNERS, wheel_branch_inputs
 from balancebot_control.registry import make_controller
 from balancebot_control.ros_conversions import (
     PairedInputs,
@@ -48,7 +57,7 @@ ETA_NAMES = ('eta_w', 'eta_c', 'eta_sigma')
 GAIN_NAMES = ('output_gain', 'u_max', 'error_rate_weight')
 
 
-class BranchNode(NumericParametersMixin, SampleInputsMixin, Node):
+class BranchNode(NumericParametersMixin, SampleInputsMixin, DriveInputsMixin, Node):
     """One DFLC branch (or T1FNN/FCMAC) behind ROS topics (see module docstring)."""
 
     def __init__(self, node_name: str | None = None, *, branch: str | None = None,
@@ -129,8 +138,12 @@ class BranchNode(NumericParametersMixin, SampleInputsMixin, Node):
             slots: tuple[str, ...] = ('imu', 'joints')
         else:
             slots = ('imu',)
-        self._pairs = PairedInputs(slots, self._compute, self._pub.publish, self._warn,
+        # The odometry users follow drive/reference (DriveInputsMixin._compute waits for it).
+        compute = self._compute if self.odometry is not None else self._compute_undriven
+        self._pairs = PairedInputs(slots, compute, self._pub.publish, self._warn,
                                    on_restart=self._on_restart)
+        if self.odometry is not None:
+            self.init_drive()
         self._imu_sub = self.create_subscription(Imu, 'imu/data', self._on_imu,
                                                  qos_profile_sensor_data)
         if self.odometry is not None:
@@ -199,19 +212,27 @@ class BranchNode(NumericParametersMixin, SampleInputsMixin, Node):
     def _on_restart(self) -> None:
         if self.odometry is not None:
             self.odometry.reset()
+            self.drive_restart()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         del request
         self.reset_branch()
         self._pairs.reset()
         self._on_restart()
+        if self.odometry is not None:
+            self._drive.reset()
         response.success = True
         response.message = f'{self.branch_name} branch: initial fuzzy parameters restored'
         return response
 
     # -- data -----------------------------------------------------------------------------------
 
-    def _compute(self, key: int, parts: dict[str, Any]) -> WrenchStamped:
+    def _compute_undriven(self, key: int, parts: dict[str, Any]) -> WrenchStamped:
+        return self._compute_sample(key, parts, None)
+
+    def _compute_sample(self, key: int, parts: dict[str, Any],
+                        drive: tuple[float, float] | None) -> WrenchStamped:
+        """The branch torque for one sample; ``drive`` = (x_ref, v_ref) or None (module doc)."""
         theta, theta_dot = parts['imu']
         reference = self.reference()
         if self.odometry is None:
@@ -219,11 +240,17 @@ class BranchNode(NumericParametersMixin, SampleInputsMixin, Node):
         else:
             angles, rates = parts['joints']
             x, x_dot = self.odometry.update(angles, rates, theta, theta_dot)
-            if self.lean is None:
+            x0 = float(self._scenario.x_ref_m)
+            if self.lean is None and drive is None:
                 inputs = (x, x_dot)
+            elif self.lean is None:
+                x_w, v_w, reference = wheel_branch_inputs(x, x_dot, drive[0], drive[1],
+                                                          drive[0] - x0)
+                inputs = (x_w, v_w)
             else:
                 inputs = (theta, theta_dot)
-                reference = self.lean(x, x_dot, float(self._scenario.x_ref_m), reference)
+                x_ref, v_ref = (x0, 0.0) if drive is None else drive
+                reference = self.lean(x, x_dot - v_ref, x_ref, reference)
         u = float(self.core.step(inputs, reference))
         self._steps += 1
         every = int(self.get_parameter('telemetry_every').value)

@@ -5,6 +5,14 @@ tilt-corrected wheel odometry (:class:`balancebot_control.estimation.WheelOdomet
 registry controller (:func:`balancebot_control.registry.make_controller`, the same core as the
 episode runner), and publishes the command stamped with the sample it answers. It replaces the
 branch + fusion nodes in the same graph.
+
+Driving (issue #13, :mod:`balancebot_control.drive_ros`): it follows ``drive/reference`` by stamp
+(``Reference(x_m=x_ref, x_dot_mps=v_ref, x_drive_m=x_ref - x_ref_m)``; stale after
+``drive_timeout_s`` = 0.5 s: the last x_ref held with v_ref 0) and, as the fusion does for the
+fuzzy controllers, puts the drive node's ``yaw_torque_cmd`` (the sample's, else the newest within
+0.5 s, else 0) into ``wheel_torque_cmd`` torque.z within the headroom the total leaves
+(:func:`balancebot_control.drive.limit_yaw_torque`, the scenario's torque limit). Without a drive
+node (no ``drive/reference``, no ``yaw_torque_cmd``) the output is exactly as before.
 """
 
 from __future__ import annotations
@@ -20,6 +28,8 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from balancebot_control.drive import limit_yaw_torque
+from balancebot_control.drive_ros import DriveInputsMixin, DriveRosError, StampedValue, yaw_torque
 from balancebot_control.estimation import WheelOdometry
 from balancebot_control.interfaces import Observation, Reference
 from balancebot_control.registry import make_controller
@@ -35,12 +45,13 @@ from balancebot_control.ros_conversions import (
     load_node_scenario,
     make_wrench,
     run_node,
+    stamp_key,
 )
 
 CLASSICAL = ('lqr', 'pid')
 
 
-class ClassicalNode(NumericParametersMixin, SampleInputsMixin, Node):
+class ClassicalNode(NumericParametersMixin, SampleInputsMixin, DriveInputsMixin, Node):
     """LQR or PID on imu/data + joint_states -> wheel_torque_cmd (see module docstring)."""
 
     def __init__(self, node_name: str = 'classical', **kwargs: Any) -> None:
@@ -80,6 +91,11 @@ class ClassicalNode(NumericParametersMixin, SampleInputsMixin, Node):
                                                  qos_profile_sensor_data)
         self._joint_sub = self.create_subscription(JointState, 'joint_states', self._on_joints,
                                                    qos_profile_sensor_data)
+        self.init_drive()
+        self._torque_limit = float(self._scenario.actuator.torque_limit_nm)
+        self._yaw = StampedValue(float(self.get_parameter('drive_timeout_s').value))
+        self._yaw_sub = self.create_subscription(WrenchStamped, 'yaw_torque_cmd',
+                                                 self._on_yaw_torque, command_qos())
         self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
 
     def _reference(self, x_ref: float | None = None, theta_ref_deg: float | None = None) -> Any:
@@ -110,9 +126,23 @@ class ClassicalNode(NumericParametersMixin, SampleInputsMixin, Node):
         return SetParametersResult(successful=True)
 
     def reset_controller(self) -> None:
-        """Restore the controller state and the odometry origin."""
+        """Restore the controller state and the odometry origin (a new episode)."""
         self.controller.reset(controller_rng_for(self.episode_seed()))
         self.odometry.reset()
+        if hasattr(self, '_yaw'):
+            self._yaw.reset()
+            self.drive_restart()
+
+    def _on_yaw_torque(self, msg: WrenchStamped) -> None:
+        try:
+            value = yaw_torque(msg)
+        except DriveRosError as exc:
+            self._warn(f'{exc}: skipped')
+            return
+        key = stamp_key(msg.header)
+        if self._yaw.newest_key is not None and key < self._yaw.newest_key:
+            self._yaw.reset()              # the drive node restarted its episode
+        self._yaw.offer(key, value)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         del request
@@ -122,16 +152,25 @@ class ClassicalNode(NumericParametersMixin, SampleInputsMixin, Node):
         response.message = f'{self.controller.name} reset'
         return response
 
-    def _compute(self, key: int, parts: dict[str, Any]) -> WrenchStamped:
+    def _compute_sample(self, key: int, parts: dict[str, Any],
+                        drive: tuple[float, float] | None) -> WrenchStamped:
+        """The command for one sample; ``drive`` = (x_ref, v_ref) or None (module doc)."""
         theta, theta_dot = parts['imu']
         angles, rates = parts['joints']
         x, x_dot = self.odometry.update(angles, rates, theta, theta_dot)
         obs = Observation(grid_seconds(key, self._grid), x, x_dot, theta, theta_dot)
-        u = float(self.controller.compute(obs, self._ref))
+        ref = self._ref
+        if drive is not None:
+            ref = Reference(x_m=drive[0], theta_rad=ref.theta_rad, x_dot_mps=drive[1],
+                            x_drive_m=drive[0] - float(self._scenario.x_ref_m))
+        u = float(self.controller.compute(obs, ref))
         if not math.isfinite(u):
             msg = f'{self.controller.name} returned a non-finite torque {u!r}'
             raise ValueError(msg)
-        return make_wrench(key, u)
+        if self._yaw.newest_key is None:
+            return make_wrench(key, u)
+        dtau = limit_yaw_torque(u, self._yaw.value(key), self._torque_limit)
+        return make_wrench(key, u, torque_z=dtau)
 
 
 def main(args: list[str] | None = None) -> None:

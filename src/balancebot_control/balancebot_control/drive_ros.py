@@ -176,6 +176,11 @@ class DriveFollower:
         """
         if self.newest_key is None:
             return None
+        if key < self.newest_key - self.stale_ns:
+            # References from far ahead of the sample: the samples restarted their episode and
+            # the drive node has not yet: forget them (None until the new episode's come).
+            self.reset()
+            return None
         exact = self._refs.get(key)
         if exact is not None:
             return exact
@@ -224,3 +229,100 @@ class StampedValue:
             return 0.0
         return self._newest
 
+
+
+class DriveInputsMixin:
+    """The controller nodes' side of ``drive/reference`` (branch, classical; module docstring).
+
+    The node calls :meth:`init_drive` after creating ``self._pairs`` (a
+    :class:`~balancebot_control.ros_conversions.PairedInputs` whose ``compute`` is
+    :meth:`_compute`) and implements ``_compute_sample(key, parts, drive)``, where ``drive`` is
+    ``(x_ref, v_ref)`` or None (no reference this episode: today's behaviour). A sample whose
+    reference has not come yet waits (its inputs kept) until it comes or ``drive_wait_s`` of wall
+    time passed (then the newest is used). No timer exists before the first reference: a graph
+    without a drive node is unchanged. Needs rclpy's ``Node`` after it in the bases.
+    """
+
+    _pairs: Any
+
+    def init_drive(self) -> None:
+        """Declare ``drive_timeout_s`` / ``drive_wait_s`` and subscribe ``drive/reference``."""
+        import time
+
+        from nav_msgs.msg import Odometry
+
+        from balancebot_control.ros_conversions import command_qos, float_descriptor
+
+        node: Any = self
+        node.declare_parameter('drive_timeout_s', STALE_S, float_descriptor(
+            'drive/reference older than this (sample time) is stale: hold the last x_ref with '
+            'v_ref 0, s.', 0.01, 60.0, read_only=True))
+        node.declare_parameter('drive_wait_s', 0.02, float_descriptor(
+            "Wall time a sample waits for its stamp's drive/reference once references flow "
+            '(then the newest is used), s; the bringup sets a longer one in lockstep.',
+            0.0, 60.0, read_only=True))
+        self._drive = DriveFollower(float(node.get_parameter('drive_timeout_s').value))
+        self._drive_wait_s = float(node.get_parameter('drive_wait_s').value)
+        self._drive_waiting: dict[int, tuple[dict[str, Any], float]] = {}
+        self._drive_now = time.monotonic
+        self._drive_timer: Any = None
+        self.drive_late = 0
+        self._drive_sub = node.create_subscription(Odometry, 'drive/reference',
+                                                   self._on_drive_reference, command_qos())
+
+    def _compute(self, key: int, parts: dict[str, Any]) -> Any:
+        drive = self._drive.reference(key)
+        if drive == WAIT:
+            waited = self._drive_waiting.get(key)
+            self._drive_waiting[key] = (parts, waited[1] if waited else self._drive_now())
+            return None
+        return self._compute_sample(key, parts, drive)
+
+    def _compute_sample(self, key: int, parts: dict[str, Any],
+                        drive: tuple[float, float] | None) -> Any:
+        raise NotImplementedError
+
+    def _resolve_drive(self, key: int, force: bool) -> None:
+        parts, _ = self._drive_waiting.pop(key)
+        drive = self._drive.reference(key, force=force)
+        if drive == WAIT:          # cannot happen with force; keep the sample just in case
+            return
+        try:
+            out = self._compute_sample(key, parts, drive)
+        except Exception as exc:
+            self._warn(f'stamp {key * 1e-9:.6f} s skipped: {exc}')  # type: ignore[attr-defined]
+            return
+        if out is not None:
+            self._pairs.answer(key, out)
+
+    def _on_drive_reference(self, msg: Any) -> None:
+        from balancebot_control.ros_conversions import stamp_key
+
+        try:
+            ref = drive_reference(msg)
+        except DriveRosError as exc:
+            self._warn(f'{exc}: skipped')  # type: ignore[attr-defined]
+            return
+        key = stamp_key(msg.header)
+        if self._drive.newest_key is not None and key < self._drive.newest_key:
+            self._drive.reset()            # the drive node restarted its episode
+        self._drive.offer(key, ref.x_m, ref.x_dot_mps)
+        if self._drive_timer is None:
+            from balancebot_control.ros_conversions import steady_clock
+
+            period = min(0.05, max(0.005, 0.5 * self._drive_wait_s))
+            self._drive_timer = self.create_timer(  # type: ignore[attr-defined]
+                period, self._on_drive_wait_check, clock=steady_clock())
+        for k in sorted(k for k in self._drive_waiting if k <= key):
+            self._resolve_drive(k, force=False)
+
+    def _on_drive_wait_check(self) -> None:
+        now = self._drive_now()
+        for k in sorted(self._drive_waiting):
+            if now - self._drive_waiting[k][1] > self._drive_wait_s:
+                self.drive_late += 1
+                self._resolve_drive(k, force=True)
+
+    def drive_restart(self) -> None:
+        """A new episode of the samples: forget the waiting ones (references reset themselves)."""
+        self._drive_waiting.clear()

@@ -16,7 +16,6 @@ from balancebot_control.drive_ros import (
     yaw_torque,
 )
 from balancebot_control.ros_conversions import command_qos, set_stamp, stamp_key
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
@@ -72,11 +71,9 @@ class Rig:
         self.ex = ex
         self.refs: list[Odometry] = []
         self.yaw: list[WrenchStamped] = []
-        self.diag: list[DiagnosticArray] = []
         probe.create_subscription(Odometry, 'drive/reference', self.refs.append, command_qos())
         probe.create_subscription(WrenchStamped, 'yaw_torque_cmd', self.yaw.append,
                                   command_qos())
-        probe.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
         self.cmd = probe.create_publisher(Twist, 'cmd_vel', command_qos())
         self.joints = probe.create_publisher(JointState, 'joint_states', qos_profile_sensor_data)
         self.imu = probe.create_publisher(Imu, 'imu/data_raw', qos_profile_sensor_data)
@@ -161,8 +158,8 @@ def test_stale_cmd_vel_stands_still_and_invalid_ones_are_dropped_and_counted(ros
     assert level == 'warn' and '2 invalid cmd_vel dropped' in message
     assert values['cmd_vel_dropped'] == 2 and values['cmd_vel_stale'] is True
     assert rig.node.diagnostic_status()[0] == 'ok'  # nothing new dropped since
-    assert _spin_until(ex, lambda: any(s.name == 'drive: drive' for a in rig.diag
-                                       for s in a.status), 5.0)
+    assert rig.node.diagnostics.name == 'drive: drive'
+    assert _spin_until(ex, lambda: rig.node.diagnostics.published >= 1, 5.0)  # the 1 s timer
 
 
 def test_repeated_stamp_is_answered_again_and_an_older_one_restarts(ros):
