@@ -21,17 +21,25 @@ Yaw loop (:class:`YawRateController`). Each wheel's ground force ``tau_w / r`` a
 
 .. math:: I_\psi \ddot\psi = \frac{D}{2r} d\tau - c_\psi \dot\psi
 
-with ``D/(2r) = 0.14 / 0.08 = 1.75`` and ``I_psi`` about 5e-3 kg m^2 for the Table 2 geometry
+with ``D/(2r) = 0.14 / 0.08 = 1.75`` and ``I_psi = 5.34e-3 kg m^2`` for the Table 2 geometry
 (chassis, wheels on the axle ends, the wheels' spin; the simulator's
-``PlantParams.yaw_inertia_total``), i.e. ``b = 1.75 / I_psi = 350 rad/s^2 per N*m``. A PI on the
-yaw-rate error, ``dtau = kp e + ki integral(e)``, closes the loop
-``s^2 + b kp s + b ki = 0``; the defaults ``kp = 0.04 N*m*s/rad`` and ``ki = 0.3 N*m/rad`` give
-``wn = 10.2 rad/s``, ``zeta = 0.68`` (a rise time near 0.15 s; ``b kp Ts = 0.14`` at 100 Hz, far
-from the discrete stability bound). The integrator removes the steady error from wheel damping and
-from the actuator dead zone (the scenario's ``dead_zone_nm`` is for the pair: each wheel has half
-of it, so a small ``dtau`` at a near-zero total torque is eaten until the integral grows past it).
-Anti-windup by conditional integration: the integral does not grow while the output is saturated
-in the direction of the error. The measured step responses are in docs/metrics.md.
+``PlantParams.yaw_inertia_total``), i.e. ``b = 1.75 / I_psi = 328 rad/s^2 per N*m``. A PI on the
+yaw-rate error, ``dtau = kp e + ki integral(e)``, closes the loop ``s^2 + b kp s + b ki = 0``
+(damping neglected); the defaults ``kp = 0.1 N*m*s/rad`` and ``ki = 0.25 N*m/rad`` put its poles
+at -30 and -2.7 rad/s, the slow one nearly cancelled by the PI zero at ``ki/kp = 2.5 rad/s``, so
+the response is a 33 ms first-order rise with a small slow tail (``b kp Ts = 0.33`` at 100 Hz,
+far from the discrete stability bound). The integrator removes the steady error from the yaw
+damping and from the actuator dead zone (the scenario's ``dead_zone_nm`` is for the pair: each
+wheel has half of it, so a small ``dtau`` at a near-zero total torque is eaten until the integral
+grows past it). Anti-windup by conditional integration: the integral does not grow while the
+output is saturated in the direction of the error.
+
+Measured (``python -m balancebot_tuner.yaw_step --seeds 2``: the drive plant standing, LQR
+balancing, 45 deg/s commanded at t = 1 s; docs/metrics.md, "Driving"): a raw step rises 10-90 %
+in 0.04 s, overshoots 8.9 % and settles within 5 % in 0.35 s; through the default shaper
+(180 deg/s^2) 8.2 % and 0.6 s; with ``actuator.dead_zone_nm = 0.05`` 12.8 % and 1.3 s. The first
+choice, kp = 0.04 and ki = 0.3 (``wn = 10 rad/s``, ``zeta = 0.66`` on paper), overshot 25 % (42 %
+with the dead zone): the PI zero sat next to the poles.
 
 Torque headroom (:func:`limit_yaw_torque`): each wheel can give ``torque_limit / 2``; the total
 keeps priority (balance first), so ``|dtau| <= torque_limit - |tau|`` and 0 when the total itself
@@ -52,8 +60,8 @@ MAX_YAW_RATE_BOUND_DPS = 360.0
 MAX_YAW_ACCEL_BOUND_DPS2 = 3600.0
 
 #: Default yaw-rate PI gains (module doc): kp in N*m per rad/s, ki in N*m per rad.
-DEFAULT_YAW_KP_NMS_PER_RAD = 0.04
-DEFAULT_YAW_KI_NM_PER_RAD = 0.3
+DEFAULT_YAW_KP_NMS_PER_RAD = 0.1
+DEFAULT_YAW_KI_NM_PER_RAD = 0.25
 #: Default |dtau| limit: the pair's torque limit (2 x 1.0 N*m), N*m.
 DEFAULT_YAW_TORQUE_LIMIT_NM = 2.0
 

@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -151,6 +152,10 @@ def with_seed(scenario: Any, seed: int) -> Any:
     return scenario if seed == scenario.seed else dataclasses.replace(scenario, seed=seed)
 
 
+#: ``run_episode(drive_options=...)`` keys: ``limits`` (a DriveLimits), the yaw PI gains.
+DRIVE_OPTIONS = ('limits', 'kp_nms_per_rad', 'ki_nm_per_rad')
+
+
 def scenario_drives(scenario: Any) -> bool:
     """True when ``scenario`` has a non-empty ``drive`` profile (the runner then drives)."""
     return bool(getattr(scenario, 'drive', ()))
@@ -159,14 +164,22 @@ def scenario_drives(scenario: Any) -> bool:
 class _Driver:
     """The runner's drive side: profile -> shaped reference, measured yaw rate -> dtau."""
 
-    def __init__(self, scenario: Any, theta_ref_rad: float) -> None:
+    def __init__(self, scenario: Any, theta_ref_rad: float,
+                 options: Mapping[str, Any] | None = None) -> None:
+        opts = dict(options or {})
+        unknown = sorted(set(opts) - set(DRIVE_OPTIONS))
+        if unknown:
+            msg = f'episode drive_options {unknown} unknown; known: {", ".join(DRIVE_OPTIONS)}'
+            raise EpisodeError(msg)
         self.scenario = scenario
         self.ts = float(scenario.sample_time_s)
         self.x_ref0 = float(scenario.x_ref_m)
         self.theta_ref = theta_ref_rad
-        self.shaper = VelocityShaper(DriveLimits(), x_ref0_m=self.x_ref0)
+        limits = opts.get('limits') or DriveLimits()
+        self.shaper = VelocityShaper(limits, x_ref0_m=self.x_ref0)
         self.limit = float(scenario.actuator.torque_limit_nm)
-        self.yaw = YawRateController(torque_limit_nm=self.limit)
+        gains = {k: float(opts[k]) for k in ('kp_nms_per_rad', 'ki_nm_per_rad') if k in opts}
+        self.yaw = YawRateController(**gains, torque_limit_nm=self.limit)
         plant = scenario.plant
         self.r = float(plant.wheel_radius_m)
         self.d = float(plant.wheel_base_m)
@@ -200,13 +213,15 @@ class _Driver:
 def run_episode(scenario: Any, controller: Controller | str, seed: int | None = None,
                 controller_options: dict[str, Any] | None = None,
                 estimator_options: dict[str, Any] | None = None, *,
-                plant_scenario: Any | None = None) -> Trajectory:
+                plant_scenario: Any | None = None,
+                drive_options: Mapping[str, Any] | None = None) -> Trajectory:
     """Run one closed-loop episode and record it (module doc).
 
     ``controller`` is a Controller object or a registry name (built for ``scenario`` with
     ``controller_options``); ``seed`` None uses ``scenario.seed``; ``estimator_options`` go to
     :class:`~balancebot_control.estimation.StateEstimator`; ``plant_scenario`` is the true
-    plant simulated (None: ``scenario`` itself; module doc, "Design model vs true plant").
+    plant simulated (None: ``scenario`` itself; module doc, "Design model vs true plant");
+    ``drive_options`` (:data:`DRIVE_OPTIONS`) replace the drive defaults of a driven episode.
     """
     seed = _check_seed(scenario.seed if seed is None else seed)
     scenario = with_seed(scenario, seed)
@@ -240,7 +255,8 @@ def run_episode(scenario: Any, controller: Controller | str, seed: int | None = 
     telemetry_fn = getattr(ctrl, 'telemetry', None)
     tel: dict[str, NDArray[np.float64]] = {}
     ref = Reference(x_m=scenario.x_ref_m, theta_rad=math.radians(scenario.theta_ref_deg))
-    driver = _Driver(scenario, ref.theta_rad) if scenario_drives(scenario) else None
+    driver = (_Driver(scenario, ref.theta_rad, drive_options) if scenario_drives(scenario)
+              else None)
     if driver is not None:
         d_cmd = np.zeros((n_max, 2))
         d_ref = np.zeros((n_max, 3))

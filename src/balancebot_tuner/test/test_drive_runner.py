@@ -149,3 +149,31 @@ def test_evaluate_cli_explicit_batch_with_drive_is_an_error(capsys):
                           '--engine', 'batch'])
     assert code == 2
     assert 'evaluate: error: --engine batch: scenario drive drives' in capsys.readouterr().err
+
+
+def test_step_figures_known_response():
+    from balancebot_tuner.yaw_step import step_figures
+
+    t = np.arange(0.0, 3.0, 0.01)
+    r = np.clip(t - 1.0, 0.0, None)
+    w = 45.0 * (1.0 - np.exp(-r / 0.1))             # first order, tau = 0.1 s
+    fig = step_figures(t, w, 45.0)
+    assert fig['rise_s'] == pytest.approx(0.1 * math.log(9.0), abs=0.011)
+    assert fig['overshoot_pct'] == 0.0
+    assert fig['settling_s'] == pytest.approx(0.1 * math.log(20.0), abs=0.011)
+    assert abs(fig['final_error_dps']) < 1e-3
+
+
+def test_yaw_step_cli_measures_the_default_loop(capsys):
+    from balancebot_tuner.yaw_step import main
+
+    assert main(['--seeds', '1']) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[1:]
+            if line.startswith(('step', 'shaped'))}
+    assert set(rows) == {'step', 'shaped'}
+    # The loop holds the commanded rate: small overshoot, settled within 1 s, tiny torques.
+    assert float(rows['step'][3]) < 20.0
+    assert float(rows['step'][5]) < 1.0
+    assert abs(float(rows['shaped'][7])) < 1.0
+    assert main(['--yaw-rate-dps', '0']) == 2
