@@ -23,6 +23,13 @@ from balancebot_bringup.teleop_keyboard import (
 LIMITS = TeleopLimits()
 
 
+def _stop(proc):
+    """Kill the teleop process if it still runs."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
 @pytest.mark.parametrize(('key', 'expected'), [
     ('i', (0.3, 0.0)), (',', (-0.3, 0.0)), ('j', (0.0, math.radians(45.0))),
     ('l', (0.0, -math.radians(45.0))), ('u', (0.3, math.radians(45.0))),
@@ -115,9 +122,7 @@ def test_executable_publishes_keys_at_10_hz_and_zero_after_release_and_on_exit()
             assert proc.returncode == 0, proc.stderr.read()
             assert 'u    i    o' in proc.stderr.read().decode()
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            _stop(proc)
 
 
 @pytest.mark.ros
@@ -150,8 +155,6 @@ def test_on_a_terminal_keys_need_no_enter_and_ctrl_c_quits_with_a_zero_twist():
             assert got[-1].linear.x == 0.0 and got[-1].angular.z == 0.0
             assert termios.tcgetattr(slave) == before   # terminal settings restored
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            _stop(proc)
             os.close(master)
             os.close(slave)
