@@ -99,9 +99,10 @@ class PlantParams:
             msg = ('plant parameter damping_yaw_nmspr must be finite and >= 0, got '
                    f'{self.damping_yaw_nmspr!r}')
             raise PlantParamsError(msg)
-        if not self.yaw_inertia_total > 0.0:
-            msg = ('plant yaw inertia from the geometry is 0 (no wheel base and no wheel mass): '
-                   'set plant parameter yaw_inertia_kgm2')
+        if self.yaw_inertia_kgm2 is None and self.wheel_base_m == 0.0 \
+                and self.wheel_mass_kg == 0.0:
+            msg = ('plant yaw inertia from the geometry is 0 (wheel_base_m and wheel_mass_kg '
+                   'are 0): set plant parameter yaw_inertia_kgm2')
             raise PlantParamsError(msg)
 
     @cached_property
@@ -150,8 +151,10 @@ class PlantParams:
         d = self.wheel_base_m
         m_w = self.wheel_mass_kg
         slab = (self.chassis_mass_kg + self.body_mass_kg) * d * d / 12.0
-        wheels = 2.0 * (m_w * 0.25 * d * d + 0.25 * m_w * self.wheel_radius_m**2)
-        spin = 2.0 * self.wheel_inertia * self.yaw_torque_gain**2
+        r = self.wheel_radius_m
+        k = self.yaw_torque_gain
+        wheels = 2.0 * (m_w * 0.25 * d * d + 0.25 * m_w * r * r)
+        spin = 2.0 * self.wheel_inertia * k * k
         return slab + wheels + spin
 
     @cached_property
@@ -163,7 +166,7 @@ class PlantParams:
         """
         if self.damping_yaw_nmspr is not None:
             return self.damping_yaw_nmspr
-        return 0.25 * self.damping_x_nspm * self.wheel_base_m**2
+        return 0.25 * self.damping_x_nspm * self.wheel_base_m * self.wheel_base_m
 
 
 def _accelerations(params: PlantParams, x_dot, theta, theta_dot, u,  # noqa: PLR0917
