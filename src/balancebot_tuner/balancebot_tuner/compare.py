@@ -12,6 +12,12 @@ every controller a point, with the LQR front swept over a grid of its weights (q
 :data:`PARETO_GRID`, same seeds; ``--no-pareto`` skips it). ``--engine``,
 ``--executor``, ``--scheduler`` (balancebot_tuner.executors) choose how the episodes run; the
 tables do not depend on them.
+
+A drive scenario (``--scenarios drive``, issue #13) adds the velocity and yaw-rate RMSE columns
+(true vs commanded, 1 s after each command left out), its x RMS is the tracking error
+``x - x_ref(t)`` against the moving reference, its figures add commanded vs actual speed and yaw
+rate and the top-down path, and its episodes run on the scalar engine (docs/metrics.md,
+"Driving").
 """
 
 from __future__ import annotations
@@ -34,10 +40,11 @@ from balancebot_node_helpers.cli import ArgumentParser
 from balancebot_tuner.executors import (
     add_executor_arguments,
     cluster_workers,
+    engine_for,
     map_episodes,
     open_executor,
 )
-from balancebot_tuner.metrics import DEFAULT_BAND_DEG, DEFAULT_HOLD_S
+from balancebot_tuner.metrics import DEFAULT_BAND_DEG, DEFAULT_HOLD_S, DRIVE_SETTLE_S
 
 #: Paper Table 3 (RMSE, compute time) and Table 4 (settling, overshoot, peak after impulse).
 PAPER = {
@@ -71,6 +78,13 @@ TABLE_METRICS = (
     ('final_drift_m', 'final drift abs x (m)', 2),
     ('x_rms_m', 'x RMS (m)', 2),
 )
+#: Extra leading columns of a drive scenario's table.
+DRIVE_TABLE_METRICS = (
+    ('velocity_rmse_mps', 'velocity RMSE (m/s)', 3),
+    ('yaw_rate_rmse_dps', 'yaw-rate RMSE (deg/s)', 2),
+)
+#: The issue #13 goal for a drive scenario: no fall and a velocity RMSE at most this, m/s.
+DRIVE_GOAL_VELOCITY_RMSE_MPS = 0.1
 
 
 #: LQR weights swept for the Pareto front (q_x_dot, q_theta_dot stay at lqr.DEFAULT_Q's).
@@ -97,6 +111,17 @@ def _scenario(name: str, duration_s: float | None) -> Any:
     from balancebot_sim.scenario import load_scenario
 
     return load_scenario(name, None if duration_s is None else {'duration_s': duration_s})
+
+
+def _drives(name: str, duration_s: float | None) -> bool:
+    from balancebot_tuner.episode import scenario_drives
+
+    return scenario_drives(_scenario(name, duration_s))
+
+
+def table_metrics(drives: bool) -> tuple[tuple[str, str, int], ...]:
+    """Columns of a scenario's table: the drive metrics first for a drive scenario."""
+    return (*DRIVE_TABLE_METRICS, *TABLE_METRICS) if drives else TABLE_METRICS
 
 
 def _episode_row(traj: Any) -> dict[str, Any]:
@@ -150,16 +175,23 @@ def render_markdown(result: dict[str, Any]) -> str:
              'median us per control step of `compute` (both '
              'branches, adaptation and fusion), all controllers measured in one process '
              f"({result['timing_scenario']}, seed {result['plot_seed']}).", '']
+    driving = set(result.get('drive_scenarios', ()))
     for sc in result['scenarios']:
+        columns = table_metrics(sc in driving)
         lines += [f'## {sc}', '']
-        header = ['controller', 'falls'] + [label for _, label, _ in TABLE_METRICS]
+        if sc in driving:
+            lines += [f'Driven: velocity and yaw-rate RMSE of the true state against the '
+                      f'commanded profile, the first {DRIVE_SETTLE_S:g} s after each command '
+                      'left out; x RMS and final drift against the moving (shaped) x_ref(t) '
+                      '(docs/metrics.md, "Driving").', '']
+        header = ['controller', 'falls'] + [label for _, label, _ in columns]
         header += ['compute (us/step)']
         lines.append('| ' + ' | '.join(header) + ' |')
         lines.append('|' + '---|' * len(header))
         for name in result['controllers']:
             agg = result['aggregate'][sc][name]
             cells = [name, f"{agg['fell']}/{agg['episodes']}"]
-            for key, _, digits in TABLE_METRICS:
+            for key, _, digits in columns:
                 paper = _paper(name, sc, key)
                 cell = _fmt(agg.get(key), digits)
                 cells.append(cell + ('' if paper == '-' else f' [{paper}]'))
@@ -176,6 +208,9 @@ def render_markdown(result: dict[str, Any]) -> str:
     lines += ['', 'Paper (Table 3): T1FNN 13 us, FCMAC 17 us, MJaya-DFLC 21 us (1.6 x T1FNN).', '']
     if result.get('pareto'):
         lines += pareto_markdown(result['pareto'], result['scenarios'])
+    for sc in result['scenarios']:
+        if sc in driving:
+            lines += drive_goal_lines(result, sc)
     lines += ['## Where and why our numbers disagree with the paper', '']
     lines += disagreement_notes(result)
     lines += ['', '## Figures', '']
@@ -183,6 +218,24 @@ def render_markdown(result: dict[str, Any]) -> str:
         lines.append(f'- [{fig}]({fig})')
     lines.append('')
     return '\n'.join(lines)
+
+
+def drive_goal_lines(result: dict[str, Any], scenario: str) -> list[str]:
+    """Which controllers meet the issue #13 goal on a drive scenario (computed from the table)."""
+    goal = DRIVE_GOAL_VELOCITY_RMSE_MPS
+    lines = [f'## {scenario}: the driving goal (no fall, velocity RMSE <= {goal:g} m/s)', '']
+    for name in result['controllers']:
+        agg = result['aggregate'][scenario][name]
+        v = agg.get('velocity_rmse_mps') or {}
+        worst, mean = v.get('worst'), v.get('mean')
+        ok = agg['fell'] == 0 and worst is not None and worst <= goal
+        lines.append(
+            f"- {name}: {'meets it' if ok else 'does NOT meet it'} (falls "
+            f"{agg['fell']}/{agg['episodes']}, velocity RMSE mean "
+            f"{'n/a' if mean is None else f'{mean:.3f}'}, worst "
+            f"{'n/a' if worst is None else f'{worst:.3f}'} m/s).")
+    lines.append('')
+    return lines
 
 
 def pareto_markdown(pareto: dict[str, Any], scenarios: Sequence[str]) -> list[str]:
@@ -231,6 +284,8 @@ def disagreement_notes(result: dict[str, Any]) -> list[str]:
                 f"{'n/a' if peak is None else f'{peak:.2f}'} deg vs paper "
                 f"{paper_row['peak_after_impulse_deg']:g}; falls {agg['fell']}/{agg['episodes']}.")
     for sc in result['scenarios']:
+        if sc in result.get('drive_scenarios', ()):
+            continue   # a moving x_ref: drift is tracking, see the drive section
         drift = {c: result['aggregate'][sc][c].get('final_drift_m', {}).get('mean')
                  for c in result['controllers']}
         fuzzy = {c: v for c, v in drift.items() if c in PAPER_ROW and v is not None}
@@ -254,11 +309,12 @@ def disagreement_notes(result: dict[str, Any]) -> list[str]:
                        "one: the wheel branch's share of the torque (1 - alpha) saturates a few "
                        'centimetres from x_ref.')
             notes.append(measured + why)
-    lqr = result['aggregate'][result['scenarios'][0]].get('lqr')
+    kick_sc = result.get('kick_scenario', result['scenarios'][0])
+    lqr = result['aggregate'][kick_sc].get('lqr')
     kick = result.get('impulse_kick')
     if lqr and kick:
         notes.append(
-            f"- Even the LQR (model-based, full state) has a {result['scenarios'][0]} RMSE of "
+            f"- Even the LQR (model-based, full state) has a {kick_sc} RMSE of "
             f"{lqr['tilt_rmse_deg']['mean']:.3f} deg and a peak after the impulse of "
             f"{_fmt(lqr.get('peak_after_impulse_deg'), 2)} deg. The {kick['torque_nm']:g} N*m x "
             f"{kick['duration_s']:g} s body impulse changes the tilt rate by "
@@ -423,7 +479,7 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
     """
     from balancebot_tuner.batch_episode import EpisodeJob
     from balancebot_tuner.metrics import aggregate
-    from balancebot_tuner.plots import plot_learning, plot_overlay, plot_pareto
+    from balancebot_tuner.plots import plot_learning, plot_overlay, plot_pareto, plot_path
 
     if seeds < 1:
         msg = f'compare --seeds must be >= 1, got {seeds}'
@@ -471,7 +527,13 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
         trajs, timing = timing_pass(controllers, sc, plot_seed, duration)
         if i == 0:
             compute_us = timing
-        for quantity in ('tilt', 'control', 'tilt_error', 'wheel_displacement'):
+        quantities = ['tilt', 'control', 'tilt_error', 'wheel_displacement']
+        if _drives(sc, duration):
+            quantities += ['speed', 'yaw_rate']
+            name = f'{sc}_path.png'
+            plot_path(trajs, out / name, f'{sc}, seed {plot_seed}: top-down path')
+            figures.append(name)
+        for quantity in quantities:
             name = f'{sc}_{quantity}.png'
             plot_overlay(trajs, quantity, out / name, f'{sc}, seed {plot_seed}: {quantity}')
             figures.append(name)
@@ -480,11 +542,14 @@ def run_compare(controllers: Sequence[str], scenarios: Sequence[str], seeds: int
                 name = f'{sc}_{c}_learning.png'
                 plot_learning(trajs[c], out / name, f'{sc}, seed {plot_seed}: {c} parameters')
                 figures.append(name)
+    driving = [s for s in scenarios if _drives(s, duration)]
+    kick_sc = next((s for s in scenarios if s not in driving), scenarios[0])
     result = {
-        'impulse_kick': impulse_kick(_scenario(scenarios[0], duration)),
+        'impulse_kick': impulse_kick(_scenario(kick_sc, duration)), 'kick_scenario': kick_sc,
         'command': command, 'controllers': list(controllers), 'scenarios': list(scenarios),
         'seeds': seeds, 'seed_start': seed_start, 'plot_seed': plot_seed,
         'timing_scenario': scenarios[0],
+        'drive_scenarios': driving,
         'duration_override_s': duration, 'wall_time_s': wall, 'workers': workers,
         'engine': engine,
         'aggregate': agg, 'episodes': per_episode, 'compute_us': compute_us,
@@ -531,11 +596,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = 'python -m balancebot_tuner.compare ' + ' '.join(
         sys.argv[1:] if argv is None else list(argv))
     try:
+        engine = engine_for(args.engine, args.engine_explicit,
+                            [_scenario(s, args.duration) for s in args.scenarios],
+                            'compare')
         with open_executor(args.executor, args.workers, args.scheduler) as executor:
             result = run_compare(controllers, args.scenarios, args.seeds, args.out,
                                  workers=cluster_workers(executor, args.workers),
                                  plot_seed=args.plot_seed, duration=args.duration,
-                                 command=command, engine=args.engine, executor=executor,
+                                 command=command, engine=engine, executor=executor,
                                  pareto=not args.no_pareto, seed_start=args.seed_start)
     except (CompareError, ValueError) as exc:
         print(f'compare: {exc}', file=sys.stderr)
@@ -543,7 +611,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sc in result['scenarios']:
         for c in result['controllers']:
             a = result['aggregate'][sc][c]
-            print(f"{sc:6s} {c:11s} falls {a['fell']}/{a['episodes']}  RMSE "
+            drive = ''
+            if sc in result['drive_scenarios']:
+                drive = (f"v RMSE {_fmt(a.get('velocity_rmse_mps'), 3)} m/s  yaw-rate RMSE "
+                         f"{_fmt(a.get('yaw_rate_rmse_dps'), 2)} deg/s  ")
+            print(f"{sc:6s} {c:11s} falls {a['fell']}/{a['episodes']}  {drive}RMSE "
                   f"{_fmt(a.get('tilt_rmse_deg'), 3)} deg  x RMS {_fmt(a.get('x_rms_m'), 3)} m  "
                   f"effort {_fmt(a.get('effort_integral_nms'), 2)} N*m*s  compute "
                   f"{result['compute_us'].get(c, math.nan):.1f} us")

@@ -19,7 +19,12 @@ QUANTITIES = {
     'control': 'control signal u (N*m, applied)',
     'tilt_error': 'tilt tracking error e = theta_ref - theta (deg)',
     'wheel_displacement': 'wheel displacement x (m)',
+    'speed': 'forward speed x_dot (m/s); dashed: commanded',
+    'yaw_rate': 'yaw rate (deg/s, + = left); dashed: commanded',
 }
+#: Quantities of a driven trajectory: the commanded profile is drawn with them (column of
+#: ``drive_cmd``, scale to the plotted unit).
+DRIVE_QUANTITIES = {'speed': (0, 1.0), 'yaw_rate': (1, 180.0 / math.pi)}
 
 
 class PlotError(ValueError):
@@ -36,6 +41,13 @@ def _series(traj: Any, quantity: str) -> tuple[np.ndarray, np.ndarray]:
         return t, traj.scenario.theta_ref_deg - np.degrees(traj.state[:, 2])
     if quantity == 'wheel_displacement':
         return t, traj.state[:, 0]
+    if quantity in DRIVE_QUANTITIES:
+        if not getattr(traj, 'drives', False):
+            msg = f'plot quantity {quantity!r} needs a driven trajectory (a drive scenario)'
+            raise PlotError(msg)
+        if quantity == 'speed':
+            return t, traj.state[:, 1]
+        return t, np.degrees(traj.yaw_rate_radps)
     msg = f'unknown plot quantity {quantity!r}; choose one of {", ".join(QUANTITIES)}'
     raise PlotError(msg)
 
@@ -61,8 +73,13 @@ def plot_overlay(trajs: Mapping[str, Any], quantity: str, path: Path | str,
         t, y = _series(traj, quantity)
         label = name + (f' (fell {traj.fall_time_s:.2f} s)' if traj.fallen else '')
         ax.plot(t, y, lw=1.0, label=label, zorder=len(trajs) - rank)  # first listed on top
-    for d in next(iter(trajs.values())).scenario.disturbances:
+    first = next(iter(trajs.values()))
+    for d in first.scenario.disturbances:
         ax.axvspan(d.t_s, d.t_s + d.duration_s, color='0.8', lw=0)
+    if quantity in DRIVE_QUANTITIES:
+        col, scale = DRIVE_QUANTITIES[quantity]
+        ax.plot(first.t_s, first.drive_cmd[:, col] * scale, 'k--', lw=1.0, label='commanded',
+                zorder=len(trajs) + 1)
     ax.set_xlabel('time (s)')
     ax.set_ylabel(QUANTITIES[quantity])
     ax.set_title(title)
@@ -73,6 +90,30 @@ def plot_overlay(trajs: Mapping[str, Any], quantity: str, path: Path | str,
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_path(trajs: Mapping[str, Any], path: Path | str, title: str = '') -> Path:
+    """Top-down path (world x, y of the axle midpoint, equal axes) of driven trajectories."""
+    if not trajs:
+        msg = 'plot_path needs at least one trajectory'
+        raise PlotError(msg)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for rank, (name, traj) in enumerate(trajs.items()):
+        if not getattr(traj, 'drives', False):
+            msg = f'plot_path: the trajectory of {name!r} did not drive (no xy path)'
+            raise PlotError(msg)
+        xy = np.asarray(traj.position_xy_m)
+        label = name + (f' (fell {traj.fall_time_s:.2f} s)' if traj.fallen else '')
+        ax.plot(xy[:, 0], xy[:, 1], lw=1.0, label=label, zorder=len(trajs) - rank)
+        ax.plot(xy[-1, 0], xy[-1, 1], 'o', ms=4, color=f'C{rank}')
+    ax.plot(0.0, 0.0, 'k^', ms=7, label='start (heading +x)')
+    ax.set_xlabel('x (m, start frame)')
+    ax.set_ylabel('y (m, left)')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(plt, fig, title, path)
 
 
 def plot_learning(traj: Any, path: Path | str, title: str = '') -> Path:

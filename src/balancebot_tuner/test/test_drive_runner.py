@@ -177,3 +177,35 @@ def test_yaw_step_cli_measures_the_default_loop(capsys):
     assert float(rows['step'][5]) < 1.0
     assert abs(float(rows['shaped'][7])) < 1.0
     assert main(['--yaw-rate-dps', '0']) == 2
+
+
+def test_compare_drive_tables_goal_and_figures(tmp_path):
+    from balancebot_tuner.compare import run_compare
+
+    result = run_compare(['lqr'], ['drive', 'case1'], 1, tmp_path, workers=1, duration=2.5,
+                         pareto=False, seed_start=5)
+    assert result['drive_scenarios'] == ['drive'] and result['kick_scenario'] == 'case1'
+    agg = result['aggregate']
+    assert agg['drive']['lqr']['velocity_rmse_mps']['n'] == 1
+    assert 'velocity_rmse_mps' not in agg['case1']['lqr']
+    md = (tmp_path / 'comparison.md').read_text()
+    drive_table = md.split('## drive\n')[1].split('## case1')[0]
+    case1_table = md.split('## case1\n')[1].split('##')[0]
+    assert 'velocity RMSE (m/s)' in drive_table and 'yaw-rate RMSE (deg/s)' in drive_table
+    assert 'velocity RMSE' not in case1_table
+    v = agg['drive']['lqr']['velocity_rmse_mps']['worst']
+    verdict = 'meets it' if v <= 0.1 and agg['drive']['lqr']['fell'] == 0 else 'does NOT'
+    assert f'- lqr: {verdict}' in md
+    for name in ('drive_speed.png', 'drive_yaw_rate.png', 'drive_path.png'):
+        assert name in result['figures'] and (tmp_path / name).stat().st_size > 0
+    assert 'case1_speed.png' not in result['figures']
+
+
+def test_plots_refuse_drive_quantities_of_a_planar_trajectory(tmp_path):
+    from balancebot_tuner.plots import PlotError, plot_overlay, plot_path
+
+    tr = run_episode(load_scenario('case1', {'duration_s': 0.2}), 'lqr', seed=0)
+    with pytest.raises(PlotError, match="'speed' needs a driven trajectory"):
+        plot_overlay({'lqr': tr}, 'speed', tmp_path / 'x.png')
+    with pytest.raises(PlotError, match="plot_path: the trajectory of 'lqr' did not drive"):
+        plot_path({'lqr': tr}, tmp_path / 'y.png')
