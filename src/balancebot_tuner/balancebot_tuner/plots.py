@@ -61,14 +61,20 @@ def _pyplot():
     return plt
 
 
+def _axes(trajs: Mapping[str, Any], what: str, size: tuple[float, float]) -> tuple[Any, Any, Any]:
+    """pyplot, figure and axes for a figure of ``trajs`` (PlotError when there are none)."""
+    if not trajs:
+        msg = f'{what} needs at least one trajectory'
+        raise PlotError(msg)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=size)
+    return plt, fig, ax
+
+
 def plot_overlay(trajs: Mapping[str, Any], quantity: str, path: Path | str,
                  title: str = '') -> Path:
     """All controllers' ``quantity`` over time in one axes; returns the PNG path."""
-    if not trajs:
-        msg = 'plot_overlay needs at least one trajectory'
-        raise PlotError(msg)
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    plt, fig, ax = _axes(trajs, 'plot_overlay', (8, 4))
     for rank, (name, traj) in enumerate(trajs.items()):
         t, y = _series(traj, quantity)
         label = name + (f' (fell {traj.fall_time_s:.2f} s)' if traj.fallen else '')
@@ -94,11 +100,7 @@ def plot_overlay(trajs: Mapping[str, Any], quantity: str, path: Path | str,
 
 def plot_path(trajs: Mapping[str, Any], path: Path | str, title: str = '') -> Path:
     """Top-down path (world x, y of the axle midpoint, equal axes) of driven trajectories."""
-    if not trajs:
-        msg = 'plot_path needs at least one trajectory'
-        raise PlotError(msg)
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 6))
+    plt, fig, ax = _axes(trajs, 'plot_path', (6, 6))
     for rank, (name, traj) in enumerate(trajs.items()):
         if not getattr(traj, 'drives', False):
             msg = f'plot_path: the trajectory of {name!r} did not drive (no xy path)'
