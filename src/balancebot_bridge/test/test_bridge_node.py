@@ -215,6 +215,47 @@ def test_yaw_torque_splits_the_pwm_and_non_finite_is_rejected(env: Env) -> None:
     assert (stats['last_pwm_left'], stats['last_pwm_right']) == board.pwm
 
 
+def test_yaw_torque_turns_the_board_plant_and_the_encoders_show_it(env: Env) -> None:
+    """Whole serial path: torque.z -> PWM pair -> board motors -> turning plant -> encoders."""
+    from balancebot_control.lqr import design_lqr
+
+    scenario = load_scenario('case1', {'duration_s': 10.0, 'disturbances': []})
+    board = start_board(env, scenario, mode='lockstep', release_after=5)
+    env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, auto_arm=True, stamp_source='board', command_timeout_s=1.0)))
+    probe = env.add(Node('probe', context=env.context))
+    gain = design_lqr(board.scenario)
+    joints: list[JointState] = []
+    cmd = probe.create_publisher(WrenchStamped, 'wheel_torque_cmd', 10)
+
+    def answer(msg: Imu) -> None:
+        # Balance on the true state (the controller is not under test), turn with torque.z.
+        out = WrenchStamped()
+        out.header = msg.header
+        out.wrench.torque.y = float(np.clip(-gain @ board.sim.state, -2.0, 2.0))
+        out.wrench.torque.z = 0.005
+        cmd.publish(out)
+
+    probe.create_subscription(Imu, 'imu/data_raw', answer, qos_profile_sensor_data)
+    probe.create_subscription(JointState, 'joint_states', joints.append, qos_profile_sensor_data)
+    assert env.spin_until(lambda: board.k >= 150, 60.0), f'board stuck at k={board.k}'
+    assert board.fall_k is None
+    assert board.sim.yaw_rate_radps > 0.5 and board.sim.yaw_rad > 0.0   # a left turn
+    assert np.all(np.array(board.yaw_torque_log[-100:]) > 0.0)
+    # The right wheel runs ahead of the left one in the bridge's joint_states ...
+    last = joints[-1]
+    assert last.position[1] > last.position[0]
+    # ... by the yaw: r (phi_R - phi_L) / D within a count per wheel of the true heading (the
+    # last joint_states may be one sample older than the board's state).
+    r, d = scenario.plant.wheel_radius_m, scenario.plant.wheel_base_m
+    yaw_enc = r * (last.position[1] - last.position[0]) / d
+    count = 2 * math.pi / scenario.sensors.encoder_counts_per_rev
+    lag = board.sim.yaw_rate_radps * TS
+    assert abs(yaw_enc - board.sim.yaw_rad) <= 2 * count * r / d + lag
+    print(f'yaw {board.sim.yaw_rad:.3f} rad (encoders {yaw_enc:.3f}), yaw rate '
+          f'{board.sim.yaw_rate_radps:.3f} rad/s after {board.k} periods')
+
+
 def test_estop_topic_and_service_disarm(env: Env) -> None:
     board = start_board(env, release_after=10**9)
     bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
