@@ -7,6 +7,14 @@ estimate from ``/imu/data`` + ``/joint_states`` (tilt-corrected odometry), the s
 outcome from the final ``/plant/episode_status``. Rows follow the episode runner's convention
 (N = steps rows, or up to the fall sample), so the same metrics apply to graph and core runs.
 
+A drive scenario's bag (issue #13) also fills the drive arrays (:func:`drive_arrays`): the
+commanded profile from the scenario, the shaped reference from ``/drive/reference``, the true yaw
+and yaw rate from ``/plant/ground_truth``, ``dtau`` from ``torque.z`` of ``/wheel_torque_cmd`` and
+``/plant/applied_torque``, the world path from ``/plant/ground_truth_pose`` (when recorded; else
+rebuilt from the true sagittal steps along the true heading). The table then gains the velocity
+and yaw-rate RMSE, and the figures the commanded vs actual speed and yaw rate and the top-down
+path.
+
 ``report BAG [BAG ...] --out DIR`` writes DIR/report.md, DIR/summary.json and PNG figures;
 ``report --core SCENARIO --controller NAME`` does the same for a core episode (no ROS). Errors (a
 missing or unreadable bag, an unknown scenario or controller): one line on stderr, exit code 2.
@@ -69,12 +77,56 @@ def scenario_of(status: Mapping[str, Any]) -> Any:
     return load_scenario(str(source), overrides)
 
 
+def _planar_path(x: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """World (x, y) from the sagittal positions and the heading (mid-step yaw), m."""
+    xy = np.zeros((x.size, 2))
+    if x.size > 1:
+        dx = np.diff(x)
+        mid = yaw[:-1] + 0.5 * np.diff(np.unwrap(yaw))
+        xy[1:, 0] = np.cumsum(dx * np.cos(mid))
+        xy[1:, 1] = np.cumsum(dx * np.sin(mid))
+    return xy + np.array([x[0], 0.0]) if x.size else xy
+
+
+def drive_arrays(msgs: Mapping[str, list[tuple[int, Any]]], scenario: Any,
+                 keys: Sequence[int], state: np.ndarray) -> dict[str, np.ndarray]:
+    """The Trajectory's drive arrays for rows stamped ``keys`` (ns; module doc); NaN if absent."""
+    from balancebot_sim.plant_node import odometry_yaw
+
+    n = len(keys)
+    t = np.array([k * 1e-9 for k in keys])
+    cmd = np.array([scenario.drive_command_at(float(v)) for v in t]).reshape(n, 2)
+    refs = {_key(m.header): (m.pose.pose.position.x, m.twist.twist.linear.x,
+                             m.twist.twist.angular.z) for _, m in msgs.get('/drive/reference', [])}
+    yaw = {_key(m.header): odometry_yaw(m) for _, m in msgs.get('/plant/ground_truth', [])}
+    dtau = {_key(m.header): m.wrench.torque.z for _, m in msgs.get('/wheel_torque_cmd', [])}
+    applied = {_key(m.header): m.wrench.torque.z
+               for _, m in msgs.get('/plant/applied_torque', [])}
+    pose = {_key(m.header): (m.pose.position.x, m.pose.position.y)
+            for _, m in msgs.get('/plant/ground_truth_pose', [])}
+    nan3 = (math.nan,) * 3
+    yaw_rows = np.array([yaw.get(k, (math.nan, math.nan)) for k in keys], dtype=float)
+    yaw_rows = yaw_rows.reshape(n, 2)
+    if pose:
+        xy = np.array([pose.get(k, (math.nan, math.nan)) for k in keys], dtype=float)
+    else:
+        xy = _planar_path(state[:, 0], yaw_rows[:, 0])
+    return {'drive_cmd': cmd,
+            'drive_ref': np.array([refs.get(k, nan3) for k in keys], dtype=float).reshape(n, 3),
+            'yaw_rad': yaw_rows[:, 0].copy(), 'yaw_rate_radps': yaw_rows[:, 1].copy(),
+            'yaw_rate_meas_radps': np.full(n, math.nan),
+            'yaw_torque_cmd_nm': np.array([dtau.get(k, math.nan) for k in keys], dtype=float),
+            'yaw_torque_applied_nm': np.array([applied.get(k, math.nan) for k in keys],
+                                              dtype=float),
+            'position_xy_m': xy.reshape(n, 2)}
+
+
 def trajectory_from_bag(path: Path | str, controller_name: str = 'graph') -> Any:
     """Rebuild the episode's Trajectory from a graph bag (see module docstring)."""
     from balancebot_control.estimation import WheelOdometry
     from balancebot_control.ros_conversions import joint_arrays
     from balancebot_sim.plant_node import odometry_state
-    from balancebot_tuner.episode import Trajectory
+    from balancebot_tuner.episode import Trajectory, scenario_drives
 
     from balancebot_bringup.recorder import read_bag
 
@@ -124,11 +176,12 @@ def trajectory_from_bag(path: Path | str, controller_name: str = 'graph') -> Any
     if fallen and rows:
         u_cmd[-1] = u_app[-1] = 0.0
     final_state = np.array(truth[keys[-1]], dtype=float)
+    drive = drive_arrays(msgs, scenario, keys_used, state) if scenario_drives(scenario) else {}
     return Trajectory(
         scenario=scenario, controller_name=controller_name, seed=int(scenario.seed), t_s=t,
         state=state, estimate=est, torque_cmd_nm=u_cmd, torque_applied_nm=u_app, fallen=fallen,
         fall_time_s=status.get('fall_time_s') if fallen else None,
-        controller_time_us=np.full(rows, math.nan), final_state=final_state)
+        controller_time_us=np.full(rows, math.nan), final_state=final_state, **drive)
 
 
 def _fmt(v: Any) -> str:
@@ -144,27 +197,40 @@ def _fmt(v: Any) -> str:
 TABLE_METRICS = ('tilt_rmse_deg', 'max_abs_tilt_deg', 'settling_time_s', 'overshoot_deg',
                  'peak_after_impulse_deg', 'recovery_time_s', 'effort_integral_nms', 'u_rms_nm',
                  'saturation_fraction', 'final_drift_m', 'x_rms_m', 'fell', 'fall_time_s')
+#: Leading columns when a case drove (balancebot_tuner.metrics.DRIVE_METRIC_NAMES).
+DRIVE_TABLE_METRICS = ('velocity_rmse_mps', 'yaw_rate_rmse_dps')
 
 
 def metrics_table(rows: Mapping[str, Mapping[str, Any]]) -> str:
-    """Markdown table: one row per case, the main metrics as columns."""
-    head = '| case | ' + ' | '.join(TABLE_METRICS) + ' |'
-    sep = '|' + '---|' * (len(TABLE_METRICS) + 1)
+    """Markdown table: one row per case, the main metrics as columns (+ drive ones if any)."""
+    drive = tuple(k for k in DRIVE_TABLE_METRICS if any(k in m for m in rows.values()))
+    columns = (*drive, *TABLE_METRICS)
+    head = '| case | ' + ' | '.join(columns) + ' |'
+    sep = '|' + '---|' * (len(columns) + 1)
     lines = [head, sep]
     for case, m in rows.items():
-        lines.append(f'| {case} | ' + ' | '.join(_fmt(m.get(k)) for k in TABLE_METRICS) + ' |')
+        lines.append(f'| {case} | ' + ' | '.join(_fmt(m.get(k)) for k in columns) + ' |')
     return '\n'.join(lines)
 
 
 def figures(trajs: Mapping[str, Any], out: Path, prefix: str) -> list[Path]:
-    """Tilt, control and wheel-displacement figures of one case (overlay of ``trajs``)."""
-    from balancebot_tuner.plots import plot_overlay
+    """Tilt, control and wheel-displacement figures of one case (overlay of ``trajs``).
+
+    Driven trajectories add commanded vs actual speed and yaw rate and the top-down path.
+    """
+    from balancebot_tuner.plots import plot_overlay, plot_path
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for quantity in ('tilt', 'control', 'wheel_displacement'):
+    quantities = ['tilt', 'control', 'wheel_displacement']
+    drives = all(getattr(t, 'drives', False) for t in trajs.values())
+    if drives:
+        quantities += ['speed', 'yaw_rate']
+    for quantity in quantities:
         paths.append(plot_overlay(trajs, quantity, out / f'{prefix}_{quantity}.png',
                                   title=f'{prefix}: {quantity}'))
+    if drives:
+        paths.append(plot_path(trajs, out / f'{prefix}_path.png', title=f'{prefix}: path'))
     return paths
 
 
