@@ -110,6 +110,14 @@ def test_fusion_node_passes_clamps_and_zeroes_the_yaw_torque(paired):
         assert spin_until(ex, lambda: node.skipped_yaw_inputs == 1)
         status = node.diagnostic_status()
         assert status[2]['skipped_yaw_inputs'] == 1 and status[0] == 'warn'
+        # Stale inputs (u_x of sample 65 never comes): the cutoff's zero command has no yaw.
+        t = 65 * TS_NS
+        yaw.publish(make_wrench(t, 0.0, torque_z=0.3))
+        ut.publish(make_wrench(t, 0.5))
+        imu.publish(_filtered_imu(t, 0.0))
+        assert spin_until(ex, lambda: any(stamp_ns(m.header) == t for m in out), 5.0)
+        got = next(m for m in out if stamp_ns(m.header) == t).wrench.torque
+        assert (got.y, got.z) == (0.0, 0.0) and node.stale_cutoffs == 1
         # Fallen: the yaw torque is zero too.
         got = sample(70, 0.5, 0.3, theta=math.radians(60.0))
         assert (got.y, got.z) == (0.0, 0.0)
