@@ -396,7 +396,7 @@ def _check_cross(cls: type, values: dict[str, Any], prefix: str) -> None:
 # --------------------------------------------------------------------------- public API
 
 def scenario_names() -> list[str]:
-    """Built-in scenario names (``scenarios/*.yaml`` package data): case1, case2, experiment."""
+    """Built-in scenario names (``scenarios/*.yaml`` package data): case1, case2, drive, ..."""
     return sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
 
 

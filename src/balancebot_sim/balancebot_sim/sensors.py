@@ -179,28 +179,36 @@ class SensorModel:
         accel_raw = [quantize_int16(v, ka) for v in accel]
         gyro_raw = [quantize_int16(v, kg) for v in gyro]
         phi_rel = x / plant.wheel_radius_m - theta
-        if yaw_rad == 0.0:
-            phis: tuple[float, ...] = (phi_rel,)
-        else:
-            split = float(yaw_rad) * plant.yaw_torque_gain
-            phis = (phi_rel - split, phi_rel + split)
-        counts = [encoder_counts(phi, p.encoder_counts_per_rev) for phi in phis]
+        cpr = p.encoder_counts_per_rev
         if p.quantize:
             accel_out = [r / ka for r in accel_raw]
             gyro_out = [r / kg for r in gyro_raw]
-            angles = [c * self.counts_to_rad for c in counts]
         else:
-            accel_out, gyro_out, angles = list(accel), list(gyro), list(phis)
-        if len(angles) == 1:
-            angles *= 2
-            counts *= 2
+            accel_out, gyro_out = list(accel), list(gyro)
+        if yaw_rad == 0.0:  # both wheels read the same (the planar model, bit for bit)
+            count = encoder_counts(phi_rel, cpr)
+            angle = count * self.counts_to_rad if p.quantize else phi_rel
+            counts = (count, count)
+            angles = (angle, angle)
+        else:
+            split = float(yaw_rad) * plant.yaw_torque_gain
+            phis = (phi_rel - split, phi_rel + split)
+            counts = (encoder_counts(phis[0], cpr), encoder_counts(phis[1], cpr))
+            angles = (counts[0] * self.counts_to_rad, counts[1] * self.counts_to_rad) \
+                if p.quantize else phis
         prev = self._prev_angle
-        velocities = [0.0, 0.0] if prev is None else \
-            [(a - a0) / self.sample_time_s for a, a0 in zip(angles, prev, strict=True)]
-        self._prev_angle = (angles[0], angles[1])
+        if prev is None:
+            velocities = (0.0, 0.0)
+        elif prev[0] == prev[1] and angles[0] == angles[1]:
+            v = (angles[0] - prev[0]) / self.sample_time_s
+            velocities = (v, v)
+        else:
+            velocities = ((angles[0] - prev[0]) / self.sample_time_s,
+                          (angles[1] - prev[1]) / self.sample_time_s)
+        self._prev_angle = angles
         if not p.encoders:
-            angles = velocities = [math.nan, math.nan]
-            counts = [0, 0]
+            angles = velocities = (math.nan, math.nan)
+            counts = (0, 0)
         return SensorSample(
             t_s=float(t_s),
             accel_mps2=np.array(accel_out),
