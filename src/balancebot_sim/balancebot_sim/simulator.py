@@ -24,7 +24,7 @@ the body, ``tau_w = A(2 tau_w_cmd, w_w) / 2`` with ``w_R,L = x_dot / r - theta_d
 (2 r)``; the sagittal model gets ``tau_R + tau_L``, the yaw ``I psi_dd = D/(2r) (tau_R - tau_L) -
 D_psi psi_dot`` (integrated exactly over the period). The world position of the axle midpoint
 advances by the period's sagittal displacement along the heading at mid-period. The yaw draws no
-random numbers and, while ``dtau`` and the yaw rate are 0, none of its code runs: every planar
+random numbers and, until the first non-zero ``dtau``, none of its code runs: every planar
 trajectory is bit-identical to the model without yaw.
 """
 
@@ -194,7 +194,7 @@ class Simulator:
                        torque_total, force_total)
         x0 = s[0]
         self._s = s = tuple(new.tolist())
-        if turning:
+        if turning or self._xy is not None:  # once turned, the position follows the heading
             self._step_yaw(dtau, x0, s[0])
         else:
             self._yaw_acc = 0.0

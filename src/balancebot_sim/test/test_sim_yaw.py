@@ -433,3 +433,25 @@ def test_batch_engine_refuses_a_drive_scenario():
     with pytest.raises(BatchSimulatorError, match=r"'drive'.*use --engine scalar"):
         BatchSimulator([load_scenario('case1'), load_scenario('drive')])
     BatchSimulator([load_scenario('case1'), load_scenario('drive', {'drive': []})])
+
+
+def test_position_follows_the_heading_after_the_yaw_rate_returns_to_zero():
+    """After a turn whose rate ends at exactly 0 the robot drives along the new heading.
+
+    No yaw damping: +dtau then -dtau for one period each brings the rate back to exactly 0.
+    """
+    sc = _still(**{'initial_state.x_dot_mps': 0.2, 'plant.damping_x_nspm': 0.0,
+                   'plant.damping_yaw_nmspr': 0.0})
+    sim = Simulator(sc)
+    sim.step(0.0, 0.6)
+    sim.step(0.0, -0.6)
+    assert sim.yaw_rate_radps == 0.0
+    psi = sim.yaw_rad
+    assert psi > 0.01
+    start = sim.position_xy_m
+    for _ in range(100):
+        sim.step(0.0, 0.0)
+    assert sim.yaw_rad == psi
+    moved = (sim.position_xy_m[0] - start[0], sim.position_xy_m[1] - start[1])
+    dist = 0.2 * 100 * sc.sample_time_s
+    assert moved == pytest.approx((dist * math.cos(psi), dist * math.sin(psi)), rel=1e-12)
