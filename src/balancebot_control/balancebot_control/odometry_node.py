@@ -93,10 +93,12 @@ class OdometryNode(NumericParametersMixin, SampleInputsMixin, Node):
         self.declare_parameter('odometry_origin', 'encoder', descriptor(
             'encoder: x = 0 at the encoder zero (the simulator); start: the first sample is the '
             "scenario's initial x (encoders zeroed at power-on).", read_only=True))
-        self.declare_parameter('yaw_mode', 'differential', descriptor(
+        self.declare_parameter('yaw_mode', 'auto', descriptor(
             'differential: yaw from the two wheel angles, position integrated along it (the '
             "plant and the robot turn); planar: yaw 0, y 0 assumed (the paper's planar model, "
-            'their variances "unknown").', read_only=True))
+            'their variances "unknown"); auto: differential when the scenario has encoders, '
+            "else planar (the wheel_estimator's virtual wheels are equal: no yaw in them).",
+            read_only=True))
         self.declare_parameter('odom_frame', 'odom', descriptor(
             'Frame of the pose (header.frame_id).', read_only=True))
         self.declare_parameter('base_frame', 'base_link', descriptor(
@@ -125,8 +127,10 @@ class OdometryNode(NumericParametersMixin, SampleInputsMixin, Node):
         if origin not in ODOMETRY_ORIGINS:
             msg = f'odometry_origin must be one of {ODOMETRY_ORIGINS}, got {origin!r}'
             raise ValueError(msg)
+        if yaw_mode == 'auto':
+            yaw_mode = 'differential' if sensors.encoders else 'planar'
         if yaw_mode not in YAW_MODES:
-            msg = f'yaw_mode must be one of {YAW_MODES}, got {yaw_mode!r}'
+            msg = f"yaw_mode must be one of {('auto', *YAW_MODES)}, got {yaw_mode!r}"
             raise ValueError(msg)
         plant = self._scenario.plant
         self.odometry = RobotOdometry(plant.wheel_radius_m, plant.wheel_base_m,

@@ -189,6 +189,12 @@ def test_parameters_are_validated_and_noise_is_live(ros):
     res = node.set_parameters([Parameter('slip_variance_per_m', value=2)])[0]   # int accepted
     assert res.successful and node.odometry.noise.slip_variance_per_m == 2.0
     assert not node.set_parameters([Parameter('yaw_mode', value='planar')])[0].successful
+    # auto (default): differential with encoders, planar without (equal virtual wheels).
+    assert node.odometry.yaw_mode == 'differential'
+    blind = OdometryNode('odometry_blind', context=ctx, parameter_overrides=[
+        Parameter('scenario', value='case1-encoderless')])
+    assert blind.odometry.yaw_mode == 'planar'
+    blind.destroy_node()
     with pytest.raises(ValueError, match='yaw_mode'):
         OdometryNode('odometry_bad', context=ctx,
                      parameter_overrides=[Parameter('yaw_mode', value='spin')])
