@@ -22,6 +22,15 @@ the ``live_view`` node (this package: the topics and the URDF over the Foxglove 
 127.0.0.1, port ``live_view_port``). They only listen to the control loop and publish nothing it
 reads, so the episode is the same with or without them (lockstep: bit for bit).
 
+Driving (issue #13, docs/driving.md): ``drive`` adds the ``drive`` node (balancebot_control:
+``cmd_vel`` -> ``drive/reference`` + ``yaw_torque_cmd``); a scenario with a ``drive`` profile adds
+it by itself, with ``play_scenario: true`` (the profile is played by sample time; override
+``drive.play_scenario: false`` to drive such a scenario from ``cmd_vel``). The controllers follow
+``drive/reference`` (in lockstep they wait for each sample's, ``drive_wait_s`` of the mode
+settings, and the fusion pairs ``yaw_torque_cmd`` by stamp: deterministic); the yaw rate comes
+from the encoders, or from the gyro for an encoder-less scenario. Without it the graph is
+unchanged.
+
 Source ``none`` is the controllers-only graph for bag replay: no plant, no bridge; imu_filter,
 the controller nodes and fusion run with ``use_sim_time: true`` (a parameter override of the
 parameter rclpy declares on every node, never declared by us), so the ``max_age_s`` check of
@@ -48,6 +57,8 @@ CONTROLLERS = FUZZY + CLASSICAL
 GRAPH_TOPICS = ('/clock', 'imu/data_raw', 'imu/data', 'joint_states', 'u_theta', 'u_x',
                 'wheel_torque_cmd', 'plant/ground_truth', 'plant/applied_torque',
                 'plant/episode_status')
+#: Recorded as well when the graph drives.
+DRIVE_TOPICS = ('cmd_vel', 'drive/reference', 'yaw_torque_cmd')
 
 
 class GraphError(ValueError):
@@ -88,6 +99,7 @@ class GraphConfig:
     describe: bool = False
     live_view: bool = False
     live_view_port: int = 8765
+    drive: bool = False
 
     def check(self) -> GraphConfig:
         """Validate the settings; returns self (raises :class:`GraphError`)."""
@@ -106,7 +118,7 @@ class GraphConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < -1:
             msg = f'graph seed must be an integer >= -1, got {self.seed!r}'
             raise GraphError(msg)
-        for name in ('describe', 'live_view'):
+        for name in ('describe', 'live_view', 'drive'):
             if not isinstance(getattr(self, name), bool):
                 msg = f'graph {name} must be true or false, got {getattr(self, name)!r}'
                 raise GraphError(msg)
@@ -212,6 +224,18 @@ def scenario_has_encoders(scenario: str) -> bool:
     return bool(load_scenario(scenario).sensors.encoders)
 
 
+def scenario_has_drive(scenario: str) -> bool:
+    """True when the scenario has a ``drive`` profile (the graph then drives by itself)."""
+    from balancebot_sim.scenario import load_scenario
+
+    return bool(tuple(getattr(load_scenario(scenario), 'drive', ()) or ()))
+
+
+def drives(config: GraphConfig) -> bool:
+    """True when the graph of ``config`` has the drive node (``drive`` or a drive profile)."""
+    return config.drive or scenario_has_drive(config.scenario)
+
+
 def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpec, ...] = (),
                 ) -> list[NodeSpec]:
     """The node list of the graph for ``config`` (see module docstring)."""
@@ -249,23 +273,37 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
                             max_age_s=None if config.source == 'sim'
                             else mode_settings.get('imu_max_age_s'), **clock)))
     effective, options, _note = resolve_controller(config.controller)
+    driving = drives(config)
+    # Followers of drive/reference: how long a sample waits for its reference (mode settings).
+    follow: dict[str, Any] = {'drive_wait_s': mode_settings.get('drive_wait_s')} if driving \
+        else {}
     if effective in CLASSICAL:
         specs.append(NodeSpec('classical', 'balancebot_control', 'classical',
                               'balancebot_control.classical_node:ClassicalNode',
                               p('classical', controller=effective, sample_grid_s=grid,
-                                **common, **clock)))
+                                **follow, **common, **clock)))
     else:
         for branch in ('tilt', 'wheel'):
             name = f'{branch}_dflc'
             specs.append(NodeSpec(name, 'balancebot_control', name,
                                   'balancebot_control.branch_node:BranchNode',
-                                  p(name, branch=branch, **options, **common, **clock),
+                                  p(name, branch=branch, **options, **follow, **common,
+                                    **clock),
                                   factory_kwargs={'branch': branch}))
+        # Lockstep + driving: the fusion pairs yaw_torque_cmd by stamp (deterministic).
+        yaw_paired = True if driving and config.mode == 'lockstep' else None
         specs.append(NodeSpec('fusion', 'balancebot_control', 'fusion',
                               'balancebot_control.fusion_node:FusionNode',
                               p('fusion', scenario=config.scenario,
                                 stale_timeout_s=mode_settings.get('fusion_stale_timeout_s'),
-                                **clock)))
+                                yaw_paired=yaw_paired, **clock)))
+    if driving:
+        encoders = config.source != 'sim' or scenario_has_encoders(config.scenario)
+        specs.append(NodeSpec('drive', 'balancebot_control', 'drive',
+                              'balancebot_control.drive_node:DriveNode',
+                              p('drive', scenario=config.scenario, sample_grid_s=grid,
+                                play_scenario=scenario_has_drive(config.scenario),
+                                yaw_rate_source='encoders' if encoders else 'gyro', **clock)))
     if config.source == 'sim' and not scenario_has_encoders(config.scenario):
         # The paper's prototype: no encoders, so the plant publishes no joint_states and the
         # wheel_estimator stands in for them (docs/encoderless.md); controllers unchanged.
@@ -319,6 +357,8 @@ def recorded_topics(config: GraphConfig) -> list[str]:
     """
     settings = load_bringup_settings().get('recorder') or {}
     topics = list(settings.get('topics') or GRAPH_TOPICS)
+    if drives(config):
+        topics += [t for t in DRIVE_TOPICS if t not in topics]
     if config.source != 'sim':
         topics = [t for t in topics if not t.startswith('plant/') and t != '/clock']
     return topics
@@ -354,6 +394,8 @@ LAUNCH_ARGUMENTS = {
     'live_view': 'true: add the live_view node (Foxglove WebSocket on 127.0.0.1; implies '
                  'describe)',
     'live_view_port': 'TCP port of the live view (default 8765)',
+    'drive': 'true: add the drive node (cmd_vel -> drive/reference + yaw_torque_cmd; '
+             'automatic, playing the profile, for a scenario with a drive profile)',
 }
 
 
@@ -403,7 +445,7 @@ def config_from_launch_values(values: dict[str, str]) -> GraphConfig:
             except ValueError:
                 msg = f'launch argument {key} must be an integer, got {values[key]!r}'
                 raise GraphError(msg) from None
-    for key in ('describe', 'live_view'):
+    for key in ('describe', 'live_view', 'drive'):
         text = values.get(key, '').strip().lower()
         if text:
             if text not in TRUE_WORDS + FALSE_WORDS:

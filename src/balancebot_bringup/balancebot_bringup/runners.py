@@ -62,7 +62,7 @@ from balancebot_node_helpers import cli
 
 SOURCE_NODES = ('plant', 'serial_bridge')
 RESET_NODES = ('imu_filter', 'tilt_dflc', 'wheel_dflc', 'fusion', 'classical',
-               'wheel_estimator')
+               'wheel_estimator', 'drive')
 
 
 def wait_for_nodes(node: Any, executor: Any, names: Sequence[str], timeout_s: float,
@@ -528,6 +528,10 @@ def build_parser() -> argparse.ArgumentParser:
                          '(live_view node; adds the odometry and robot_description nodes)')
     ap.add_argument('--live-view-port', type=int, default=None,
                     help='live view TCP port (default: bringup.yaml, 8765)')
+    ap.add_argument('--drive', action='store_true', default=None,
+                    help='add the drive node (cmd_vel -> moving reference + yaw torque; drive '
+                         'with teleop_keyboard); automatic for a scenario with a drive '
+                         'profile (--scenario drive), which it plays')
     return ap
 
 
@@ -553,7 +557,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = config_from_settings(controller=args.controller, scenario=args.scenario,
                                       mode=mode, source=args.source, seed=args.seed,
                                       port=args.port, live_view=args.live_view,
-                                      live_view_port=args.live_view_port)
+                                      live_view_port=args.live_view_port, drive=args.drive)
         result = run_graph(config, runner=args.runner, executor=args.executor, bag=args.record,
                            timeout_s=args.timeout, log_dir=args.log_dir,
                            duration_s=args.duration)

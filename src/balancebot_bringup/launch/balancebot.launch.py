@@ -11,7 +11,9 @@ bag's ``/imu/data_raw`` and ``/joint_states`` into the controllers-only graph wi
 URDF transforms on ``/tf_static`` and ``/tf``) and the estimated odometry (``odom``, ``/tf``
 ``odom -> base_link``) for RViz (``config/balancebot.rviz`` of balancebot_description);
 ``live_view:=true`` also serves the graph to Foxglove on ``ws://127.0.0.1:8765``
-(``live_view_port:=``).
+(``live_view_port:=``). ``drive:=true`` adds the ``drive`` node: drive the robot with
+``ros2 run teleop_twist_keyboard teleop_twist_keyboard`` (``cmd_vel``); ``scenario:=drive`` plays
+the scripted drive by itself (docs/driving.md).
 """
 
 from balancebot_bringup.graph import (
@@ -30,7 +32,7 @@ from launch_ros.actions import Node
 
 DEFAULTS = {'source': '', 'mode': '', 'controller': '', 'scenario': '', 'seed': '', 'port': '',
             'record': '', 'tuner': 'false', 'play': '', 'describe': 'true', 'live_view': 'false',
-            'live_view_port': ''}
+            'live_view_port': '', 'drive': ''}
 
 
 def _nodes(context, *args, **kwargs):

@@ -3,7 +3,9 @@
 Same graph as balancebot.launch.py with ``source:=serial`` and ``mode:=realtime`` preset: the
 serial bridge (balancebot_bridge serial_bridge) replaces the simulated plant. The robot
 description and the estimated odometry run too (``describe:=false`` drops them);
-``live_view:=true`` serves the graph to Foxglove on ``ws://127.0.0.1:8765``.
+``live_view:=true`` serves the graph to Foxglove on ``ws://127.0.0.1:8765``; ``drive:=true`` adds
+the drive node, so ``cmd_vel`` (teleop_twist_keyboard, or this package's ``teleop_keyboard``)
+drives the robot (docs/driving.md).
 """
 
 from balancebot_bringup.graph import build_graph, config_from_launch_values, launch_node_kwargs
@@ -17,7 +19,9 @@ ARGUMENTS = {'controller': 'controller name (default: bringup.yaml)',
              'port': 'serial port of the board',
              'describe': 'true (default): robot_description, odom and /tf',
              'live_view': 'true: Foxglove WebSocket live view on 127.0.0.1',
-             'live_view_port': 'TCP port of the live view (default 8765)'}
+             'live_view_port': 'TCP port of the live view (default 8765)',
+             'drive': 'true: the drive node (cmd_vel from teleop_twist_keyboard or '
+                      'teleop_keyboard)'}
 DEFAULTS = {'describe': 'true'}
 
 

@@ -1,0 +1,155 @@
+"""Driving through the graph (issue #13): the drive node in the graph description, and end to end.
+
+End to end: the built-in ``drive`` scenario (stand 1 s, cruise 0.3 m/s, turn left 45 deg/s for
+2 s, cruise, a push at 8 s, stop at 10 s) in the one-process lockstep graph, scored on the
+plant's ground truth. Tolerances, all physical:
+
+* cruise speed: the mean over 2-4 s (1 s after the cruise command, the ramp takes 0.6 s at
+  0.5 m/s^2) within 0.1 m/s of 0.3 m/s: the issue's velocity-RMSE goal as the bound of a mean;
+* the turn: the mean yaw rate over 5-6 s (the yaw reference ramps in 0.25 s at 180 deg/s^2 and
+  the PI settles within about 0.6 s: wn 10 rad/s, zeta 0.7) within 10 % of 45 deg/s, and the
+  heading change over the whole turn 90 deg within 5 deg (the commanded 45 deg/s x 2 s);
+* the stop: the mean speed over 11-14 s (1 s after the stop command) within the same 0.1 m/s of
+  0 (the fuzzy controllers then roll back toward the stopped x_ref at up to 0.1 m/s);
+* the graph equals the core episode runner up to the yaw loop's anti-windup (the core freezes
+  the yaw integral at the headroom the total torque leaves, the graph's drive node at its fixed
+  limit; the fusion/classical node clamp the same): both metrics within 5 % of the core's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from balancebot_bringup.graph import (
+    GraphConfig,
+    GraphError,
+    build_graph,
+    config_from_launch_values,
+    drives,
+    recorded_topics,
+)
+
+
+def _names(specs):
+    return [s.name for s in specs]
+
+
+def _spec(specs, name):
+    return next(s for s in specs if s.name == name)
+
+
+def test_default_graph_has_no_drive_node_and_is_unchanged():
+    specs = build_graph(GraphConfig())
+    assert 'drive' not in _names(specs)
+    for s in specs:
+        assert 'drive_wait_s' not in s.parameters
+    assert 'yaw_paired' not in _spec(specs, 'fusion').parameters
+    assert 'drive/reference' not in recorded_topics(GraphConfig())
+
+
+def test_drive_flag_adds_the_drive_node_listening_to_cmd_vel():
+    cfg = GraphConfig(drive=True, controller='lqr')
+    specs = build_graph(cfg)
+    drive = _spec(specs, 'drive')
+    assert drive.executable == 'drive' and drive.package == 'balancebot_control'
+    assert drive.parameters['play_scenario'] is False
+    assert drive.parameters['yaw_rate_source'] == 'encoders'
+    assert drive.parameters['sample_grid_s'] == 0.01
+    assert _spec(specs, 'classical').parameters['drive_wait_s'] == 1.0   # lockstep setting
+    assert set(recorded_topics(cfg)) >= {'cmd_vel', 'drive/reference', 'yaw_torque_cmd'}
+    realtime = build_graph(GraphConfig(drive=True, mode='realtime'))
+    assert _spec(realtime, 'wheel_dflc').parameters['drive_wait_s'] == 0.02
+    assert 'yaw_paired' not in _spec(realtime, 'fusion').parameters
+    assert config_from_launch_values({'drive': 'true'}).drive is True
+    with pytest.raises(GraphError, match='graph drive must be true or false'):
+        GraphConfig(drive='yes').check()
+
+
+def test_a_drive_scenario_adds_the_drive_node_playing_its_profile():
+    cfg = GraphConfig(scenario='drive')
+    assert drives(cfg)
+    specs = build_graph(cfg)
+    assert _spec(specs, 'drive').parameters['play_scenario'] is True
+    assert _spec(specs, 'fusion').parameters['yaw_paired'] is True       # lockstep: by stamp
+    for name in ('tilt_dflc', 'wheel_dflc'):
+        assert _spec(specs, name).parameters['drive_wait_s'] == 1.0
+    # Driving a drive scenario by hand instead: the override wins.
+    manual = build_graph(GraphConfig(scenario='drive',
+                                     overrides={'drive': {'play_scenario': False}}))
+    assert _spec(manual, 'drive').parameters['play_scenario'] is False
+
+
+def test_encoderless_scenario_drives_on_the_gyro():
+    specs = build_graph(GraphConfig(scenario='case1-encoderless', drive=True))
+    assert _spec(specs, 'drive').parameters['yaw_rate_source'] == 'gyro'
+
+
+def _ground_truth_run(controller):
+    """Run the drive scenario in the one-process lockstep graph; (status, t, v, yaw, yaw rate)."""
+    import rclpy
+    from balancebot_bringup.graph import config_from_settings
+    from balancebot_bringup.runners import EpisodeMonitor, OneProcessRunner, make_executor
+    from balancebot_sim.plant_node import TRUTH_QOS, odometry_state, odometry_yaw
+    from nav_msgs.msg import Odometry
+    from rclpy.context import Context
+
+    specs = build_graph(config_from_settings(controller=controller, scenario='drive'))
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = make_executor(ctx)
+    monitor = EpisodeMonitor(ctx)
+    ex.add_node(monitor.node)
+    truth: dict[int, Odometry] = {}
+
+    def keep(msg):
+        truth[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
+
+    monitor.node.create_subscription(Odometry, 'plant/ground_truth', keep, TRUTH_QOS)
+    runner = OneProcessRunner(specs)
+    try:
+        runner.start(ctx, ex)
+        assert runner.spin_until(monitor.finished, 600.0), monitor.status
+        for _ in range(20):
+            ex.spin_once(timeout_sec=0.02)
+    finally:
+        runner.stop()
+        monitor.node.destroy_node()
+        ex.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=ctx)
+    keys = sorted(truth)
+    t = np.array([k * 1e-9 for k in keys])
+    v = np.array([odometry_state(truth[k])[1] for k in keys])
+    yaw = np.unwrap([odometry_yaw(truth[k])[0] for k in keys])
+    rate = np.array([odometry_yaw(truth[k])[1] for k in keys])
+    return monitor.status, t, v, yaw, rate
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('controller', ['lqr', 'mjaya-dflc'])
+def test_drive_scenario_end_to_end_balances_drives_and_turns(controller):
+    from balancebot_sim.scenario import load_scenario
+    from balancebot_tuner.episode import run_episode
+    from balancebot_tuner.metrics import drive_mask, drive_metrics
+
+    status, t, v, yaw, rate = _ground_truth_run(controller)
+    scenario = load_scenario('drive')
+    assert status['state'] == 'finished' and not status['fallen'], status
+    assert t[-1] == pytest.approx(scenario.duration_s)
+    cruise = (t >= 2.0) & (t < 4.0)
+    assert abs(np.mean(v[cruise]) - 0.3) <= 0.1
+    turn = (t >= 5.0) & (t < 6.0)
+    assert abs(math.degrees(np.mean(rate[turn])) - 45.0) <= 4.5
+    heading = math.degrees(yaw[np.searchsorted(t, 9.0)] - yaw[np.searchsorted(t, 3.9)])
+    assert abs(heading - 90.0) <= 5.0
+    assert abs(np.mean(v[t >= 11.0])) <= 0.1
+    # The same metrics as the core runner's (docs/metrics.md), within 5 % of its values.
+    cmd = np.array([scenario.drive_command_at(tt) for tt in t])
+    scored = drive_mask(t, scenario.drive_change_times)
+    graph = {'velocity_rmse_mps': float(np.sqrt(np.mean((v - cmd[:, 0])[scored] ** 2))),
+             'yaw_rate_rmse_dps': float(np.degrees(np.sqrt(np.mean(
+                 (rate - cmd[:, 1])[scored] ** 2))))}
+    core = drive_metrics(run_episode(scenario, controller))
+    for key, value in core.items():
+        assert graph[key] == pytest.approx(value, rel=0.05), key
