@@ -521,6 +521,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--record', default=None, help='write a rosbag2 here')
     ap.add_argument('--duration', type=float, default=None,
                     help='wall-clock run time, s (default: until the episode ends)')
+    ap.add_argument('--episode-duration', type=float, default=None,
+                    help="simulated episode length, s (default: the scenario's; e.g. 600 to "
+                         'drive with teleop_keyboard)')
     ap.add_argument('--timeout', type=float, default=600.0)
     ap.add_argument('--log-dir', default=None, help='multi-process node logs')
     ap.add_argument('--live-view', action='store_true', default=None,
@@ -557,7 +560,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = config_from_settings(controller=args.controller, scenario=args.scenario,
                                       mode=mode, source=args.source, seed=args.seed,
                                       port=args.port, live_view=args.live_view,
-                                      live_view_port=args.live_view_port, drive=args.drive)
+                                      live_view_port=args.live_view_port, drive=args.drive,
+                                      duration_s=args.episode_duration)
         result = run_graph(config, runner=args.runner, executor=args.executor, bag=args.record,
                            timeout_s=args.timeout, log_dir=args.log_dir,
                            duration_s=args.duration)

@@ -86,16 +86,22 @@ def test_encoderless_scenario_drives_on_the_gyro():
     assert _spec(specs, 'drive').parameters['yaw_rate_source'] == 'gyro'
 
 
-def _ground_truth_run(controller):
-    """Run the drive scenario in the one-process lockstep graph; (status, t, v, yaw, yaw rate)."""
+def _ground_truth_run(controller, scenario='drive', cmd_vel=None, **settings):
+    """Run a scenario in the one-process lockstep graph; (status, t, v, yaw, yaw rate, node).
+
+    ``cmd_vel`` = (speed, yaw rate): a probe publishes it at 20 Hz (wall) the whole time.
+    """
     import rclpy
     from balancebot_bringup.graph import config_from_settings
     from balancebot_bringup.runners import EpisodeMonitor, OneProcessRunner, make_executor
+    from balancebot_control.ros_conversions import command_qos
     from balancebot_sim.plant_node import TRUTH_QOS, odometry_state, odometry_yaw
+    from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
     from rclpy.context import Context
 
-    specs = build_graph(config_from_settings(controller=controller, scenario='drive'))
+    specs = build_graph(config_from_settings(controller=controller, scenario=scenario,
+                                             **settings))
     ctx = Context()
     rclpy.init(context=ctx)
     ex = make_executor(ctx)
@@ -107,12 +113,20 @@ def _ground_truth_run(controller):
         truth[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
 
     monitor.node.create_subscription(Odometry, 'plant/ground_truth', keep, TRUTH_QOS)
+    if cmd_vel is not None:
+        pub = monitor.node.create_publisher(Twist, 'cmd_vel', command_qos())
+        twist = Twist()
+        twist.linear.x, twist.angular.z = cmd_vel
+        monitor.node.create_timer(0.05, lambda: pub.publish(twist))
     runner = OneProcessRunner(specs)
+    drive = None
     try:
         runner.start(ctx, ex)
+        drive = runner.nodes.get('drive')
         assert runner.spin_until(monitor.finished, 600.0), monitor.status
         for _ in range(20):
             ex.spin_once(timeout_sec=0.02)
+        received = None if drive is None else drive.cmd_received
     finally:
         runner.stop()
         monitor.node.destroy_node()
@@ -123,7 +137,7 @@ def _ground_truth_run(controller):
     v = np.array([odometry_state(truth[k])[1] for k in keys])
     yaw = np.unwrap([odometry_yaw(truth[k])[0] for k in keys])
     rate = np.array([odometry_yaw(truth[k])[1] for k in keys])
-    return monitor.status, t, v, yaw, rate
+    return monitor.status, t, v, yaw, rate, received
 
 
 @pytest.mark.ros
@@ -133,7 +147,7 @@ def test_drive_scenario_end_to_end_balances_drives_and_turns(controller):
     from balancebot_tuner.episode import run_episode
     from balancebot_tuner.metrics import drive_mask, drive_metrics
 
-    status, t, v, yaw, rate = _ground_truth_run(controller)
+    status, t, v, yaw, rate, _ = _ground_truth_run(controller)
     scenario = load_scenario('drive')
     assert status['state'] == 'finished' and not status['fallen'], status
     assert t[-1] == pytest.approx(scenario.duration_s)
@@ -153,3 +167,18 @@ def test_drive_scenario_end_to_end_balances_drives_and_turns(controller):
     core = drive_metrics(run_episode(scenario, controller))
     for key, value in core.items():
         assert graph[key] == pytest.approx(value, rel=0.05), key
+
+
+@pytest.mark.ros
+def test_cmd_vel_drives_the_graph_with_the_drive_flag():
+    # case1 (no profile) with drive: the drive node follows cmd_vel (forward 0.3 m/s, turning
+    # right at 30 deg/s), published the whole episode; the same physical bounds as above.
+    status, t, v, yaw, rate, received = _ground_truth_run(
+        'pid', scenario='case1', cmd_vel=(0.3, -math.radians(30.0)), drive=True,
+        duration_s=4.0)
+    assert status['state'] == 'finished' and not status['fallen'], status
+    assert received and received > 0
+    # Speed over 3-4 s (1 s after case1's impulse at 2 s), the yaw rate over 2-4 s (ramps done).
+    assert abs(np.mean(v[t >= 3.0]) - 0.3) <= 0.1
+    assert abs(math.degrees(np.mean(rate[t >= 2.0])) + 30.0) <= 3.0
+    assert yaw[-1] < 0.0                       # turned right (clockwise seen from above)
