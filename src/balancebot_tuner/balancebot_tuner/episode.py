@@ -30,8 +30,9 @@ reset at ``x_ref_m``; sample 0 uses the reset reference, sample k >= 1 the refer
 x_drive = x_ref - x_ref_m)`` to the controller, runs the
 :class:`~balancebot_control.drive.YawRateController` on the measured yaw rate (encoders:
 :func:`~balancebot_control.drive.yaw_rate_from_wheels` on the sampled wheel speeds; the gyro's z
-when ``sensors.encoders`` is false), limits ``dtau`` to the headroom the total torque leaves under
-the design scenario's torque limit (:func:`~balancebot_control.drive.limit_yaw_torque`) and calls
+when ``sensors.encoders`` is false; the PI's own limit is the design scenario's torque limit),
+clamps ``dtau`` to the headroom the total torque leaves under that limit
+(:func:`~balancebot_control.drive.limit_yaw_torque`, as the ROS fusion node does) and calls
 ``Simulator.step(u, dtau)``. Without a profile nothing of this runs: the trajectory is the planar
 one, bit for bit.
 
@@ -204,9 +205,12 @@ class _Driver:
         return float(sample.gyro_radps[2])
 
     def yaw_torque(self, yaw_rate_ref: float, measured: float, total: float) -> float:
-        """The differential torque within the headroom the total leaves (anti-windup sees it)."""
-        headroom = max(0.0, self.limit - abs(total))
-        dtau = self.yaw.step(yaw_rate_ref, measured, self.ts, torque_limit_nm=headroom)
+        """The yaw loop's ``dtau``, clamped to the headroom the total leaves.
+
+        As the ROS graph does it (drive node: the PI with its own limit; fusion node:
+        ``limit_yaw_torque``), so that the graph can reproduce the runner.
+        """
+        dtau = self.yaw.step(yaw_rate_ref, measured, self.ts)
         return limit_yaw_torque(total, dtau, self.limit)
 
 
