@@ -396,15 +396,21 @@ def test_classical_holds_the_last_x_ref_with_zero_speed_once_the_reference_is_st
 
 
 @pytest.mark.ros
-def test_wheel_branch_follows_the_reference_through_wheel_branch_inputs(ros):
+@pytest.mark.parametrize('branch', ['wheel', 'tilt'])
+def test_branches_follow_the_reference_as_the_core_controller(ros, branch):
+    # Wheel: wheel_branch_inputs with x_drive; tilt: the lean loop on (x, x_dot - v_ref, x_ref).
     from balancebot_control.branch_node import BranchNode
 
     ctx, ex, probe = ros
-    rig = FollowRig(ctx, ex, probe, lambda **kw: BranchNode('wheel_dflc', branch='wheel', **kw),
-              'u_x', drive_wait_s=5.0)
+    rig = FollowRig(ctx, ex, probe,
+                    lambda **kw: BranchNode(f'{branch}_dflc', branch=branch, **kw),
+                    'u_x' if branch == 'wheel' else 'u_theta', drive_wait_s=5.0)
     scenario = load_scenario('case1')
     ctrl, odo = _core('dflc', scenario)
-    refs = [(0.0, 0.0), (0.3, 0.2), (0.6, 0.3)]       # metres away: x_drive keeps it in range
+    # Wheel: metres away (x_drive keeps it in range); tilt: inside the lean's +-1.5 deg bound,
+    # where v_ref changes the lean (a saturated lean would not show it).
+    refs = [(0.0, 0.0), (0.3, 0.2), (0.6, 0.3)] if branch == 'wheel' else \
+        [(0.0, 0.0), (0.01, 0.05), (0.02, 0.08)]
     for k, ((theta, rate, angle, wheel_rate), (x_ref, v_ref)) in enumerate(
             zip(SAMPLES, refs, strict=True)):
         t = k * 10 * MS
@@ -414,6 +420,15 @@ def test_wheel_branch_follows_the_reference_through_wheel_branch_inputs(ros):
         rig.sample(t, theta, rate, angle, wheel_rate)
         msg = rig.wait_output(k + 1)
         x, x_dot = odo.update([angle, angle], [wheel_rate, wheel_rate], theta, rate)
-        x_w, v_w, ref_w = wheel_branch_inputs(x, x_dot, x_ref, v_ref, x_ref - scenario.x_ref_m)
-        assert msg.wrench.torque.y == ctrl.wheel.step((x_w, v_w), ref_w), k
-        assert math.isfinite(msg.wrench.torque.y)
+        if branch == 'wheel':
+            x_w, v_w, ref_w = wheel_branch_inputs(x, x_dot, x_ref, v_ref,
+                                                  x_ref - scenario.x_ref_m)
+            expected = ctrl.wheel.step((x_w, v_w), ref_w)
+        else:
+            lean = ctrl.lean(x, x_dot - v_ref, x_ref, 0.0)
+            assert abs(lean) < ctrl.lean.max_rad
+            if k:
+                assert lean != ctrl.lean(x, x_dot, x_ref, 0.0)
+            expected = ctrl.tilt.step((theta, rate), lean)
+        assert msg.wrench.torque.y == expected, k
+        assert math.isfinite(expected)
