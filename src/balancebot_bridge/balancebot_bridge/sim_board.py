@@ -213,6 +213,10 @@ class SimBoard:
         self.yaw_torque_log: list[float] = []  # its yaw part tau_R - tau_L, N*m
         self.applied_log: list[float] = []    # torque the simulator applied (its saturation)
         self.state_log: list[np.ndarray] = []  # true state at sample k
+        # true yaw, yaw rate and world position (x, y) at sample k; applied yaw torque over k
+        self.yaw_state_log: list[tuple[float, float, float, float]] = []
+        self.applied_yaw_log: list[float] = []
+        self.release_ticks: int | None = None   # hold_ticks at the release (board time H Ts)
         self.fall_k: int | None = None
         self.applied_pwm_log: list[tuple[int, int]] = []
         self.tick_wall: list[float] = []      # monotonic time each period started (realtime)
@@ -618,7 +622,9 @@ class SimBoard:
                     return self.sim.sample
                 self.released.set()
                 self.release_wall = time.monotonic()
+                self.release_ticks = self.hold_ticks
                 self.state_log.append(self.sim.state)
+                self.yaw_state_log.append(self._yaw_state())
         with self._lock:
             pwm = self._failsafes(time.monotonic())
             self.applied_pwm = pwm
@@ -631,7 +637,9 @@ class SimBoard:
             self.applied_pwm_log.append(pwm)
         sample = self.sim.step(torque, yaw)
         self.applied_log.append(float(self.sim.applied_torque_nm))
+        self.applied_yaw_log.append(float(self.sim.applied_yaw_torque_nm))
         self.state_log.append(self.sim.state)
+        self.yaw_state_log.append(self._yaw_state())
         self.k += 1
         if self.sim.fallen and self.fall_k is None:
             self.fall_k = self.k
@@ -647,6 +655,53 @@ class SimBoard:
         turn = self.sim.yaw_rate_radps * self.scenario.plant.yaw_torque_gain
         return w - turn, w + turn
 
+    def _yaw_state(self) -> tuple[float, float, float, float]:
+        x, y = self.sim.position_xy_m
+        return float(self.sim.yaw_rad), float(self.sim.yaw_rate_radps), float(x), float(y)
+
+    def _drive_log(self, rows: int) -> dict[str, np.ndarray]:
+        """The Trajectory's drive arrays for ``rows`` samples (a scenario with a drive profile).
+
+        True yaw, yaw rate, world position and the yaw torques are the board's own. The profile is
+        played by the BOARD time (what the drive node sees in the stamps with ``stamp_source:
+        board``): episode sample k is board sample ``H + k`` (H held samples before the release).
+        ``drive_ref`` is the profile shaped as the drive node does (default DriveLimits, the
+        standing reference at board sample 0, one shaper step per period) - a reconstruction,
+        exact when the drive node answered from the board's first sample with default limits;
+        the measured yaw rate of the yaw loop is not known here (NaN).
+        """
+        from balancebot_control.drive import DriveLimits, VelocityShaper
+
+        with self._lock:
+            yaw = np.array(self.yaw_state_log[:rows], dtype=float).reshape(-1, 4)
+            dtau = np.array(self.yaw_torque_log[:rows], dtype=float)
+            dtau_app = np.array(self.applied_yaw_log[:rows], dtype=float)
+        yaw_full = np.zeros((rows, 4))
+        yaw_full[:len(yaw)] = yaw
+        h = self.release_ticks or 0
+        cmd = np.array([self.scenario.drive_command_at((h + k) * self.ts) for k in range(rows)],
+                       dtype=float).reshape(rows, 2)
+        shaper = VelocityShaper(DriveLimits(), x_ref0_m=float(self.scenario.x_ref_m))
+        refs = []
+        for i in range(h + rows):
+            if i > 0:
+                speed, rate = self.scenario.drive_command_at(i * self.ts)
+                shaper.update(speed, rate, self.ts)
+            if i >= h:
+                r = shaper.reference
+                refs.append((r.x_m, r.x_dot_mps, r.yaw_rate_radps))
+        out = {'drive_cmd': cmd, 'drive_ref': np.array(refs, dtype=float).reshape(rows, 3),
+               'yaw_rad': yaw_full[:, 0], 'yaw_rate_radps': yaw_full[:, 1],
+               'yaw_rate_meas_radps': np.full(rows, np.nan),
+               'yaw_torque_cmd_nm': np.zeros(rows), 'yaw_torque_applied_nm': np.zeros(rows),
+               'position_xy_m': yaw_full[:, 2:4].copy()}
+        m = min(rows, len(dtau))
+        out['yaw_torque_cmd_nm'][:m] = dtau[:m]
+        out['yaw_torque_applied_nm'][:m] = dtau_app[:m]
+        if self.fall_k is not None and rows:
+            out['yaw_torque_cmd_nm'][-1] = out['yaw_torque_applied_nm'][-1] = 0.0
+        return out
+
     def episode_log(self) -> dict[str, Any]:
         """The episode so far as the keyword arguments of ``balancebot_tuner.episode.Trajectory``.
 
@@ -654,7 +709,8 @@ class SimBoard:
         torque (N·m) the received PWM produced (the host's torque command after the motor map and
         the board's failsafes); ``estimate`` and ``controller_time_us`` are not known here (NaN).
         Plain arrays, so the driver package needs nothing above ``balancebot_control``; the HIL
-        runner (``balancebot_bringup.hil``) builds the Trajectory from them.
+        runner (``balancebot_bringup.hil``) builds the Trajectory from them. A scenario with a
+        ``drive`` profile adds the drive arrays (:meth:`_drive_log`).
         """
         with self._lock:
             n_cmd = len(self.torque_log)
@@ -669,7 +725,7 @@ class SimBoard:
         u_cmd[:m], u_app[:m] = torque[:m], applied[:m]
         if fallen:
             u_cmd[-1] = u_app[-1] = 0.0  # the fall row carries no command
-        return {
+        log = {
             'scenario': self.scenario, 'controller_name': 'hil', 'seed': int(self.scenario.seed),
             't_s': np.arange(rows) * self.ts, 'state': states[:rows],
             'estimate': np.full((rows, 4), np.nan),
@@ -677,6 +733,9 @@ class SimBoard:
             'fall_time_s': None if not fallen else self.fall_k * self.ts,
             'controller_time_us': np.full(rows, np.nan),
             'final_state': states[-1] if len(states) else np.zeros(4)}
+        if getattr(self.scenario, 'drive', ()):
+            log.update(self._drive_log(rows))
+        return log
 
 
 def main(argv: list[str] | None = None) -> int:

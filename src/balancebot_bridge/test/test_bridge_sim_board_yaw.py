@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 from balancebot_bridge.sim_board import SimBoard
 from balancebot_sim.scenario import load_scenario
@@ -67,3 +68,50 @@ def test_equal_pwm_is_the_planar_board_bit_for_bit():
         assert board.wheel_speeds_radps() == (w, w)
     finally:
         board.stop()
+
+
+@pytest.mark.parametrize('held', [0, 7])
+def test_episode_log_of_a_drive_scenario_has_the_drive_arrays(held):
+    from balancebot_control.lqr import design_lqr
+    from balancebot_tuner.episode import Trajectory, run_episode
+    from balancebot_tuner.metrics import drive_metrics
+
+    sc = load_scenario('drive', {'duration_s': 2.0})
+    board = SimBoard(sc, mode='lockstep', release_after=1)
+    board.configured = board.armed = board.have_cmd = True
+    try:
+        for _ in range(held):          # held at the initial state: board time runs on
+            board._advance()
+        board._answers = 1             # the host answered: released at the next period
+        gain = design_lqr(sc)
+        for _ in range(150):           # balanced on the true state, turning with dtau 0.02
+            u = float(np.clip(-gain @ board.sim.state, -1.5, 1.5))
+            _drive(board, motor_map.torques_to_pwm(u, 0.02, (0.0, 0.0), board.motor), 1)
+        log = board.episode_log()
+    finally:
+        board.stop()
+    assert board.release_ticks == held
+    traj = Trajectory(**log)
+    assert traj.drives and len(traj) == 150
+    assert traj.position_xy_m.shape == (150, 2) and traj.yaw_rad.shape == (150,)
+    assert not traj.fallen
+    assert np.mean(traj.yaw_torque_cmd_nm) > 0.0             # the PWM pairs' left turn
+    assert traj.yaw_rate_radps[-1] > 0.0 and traj.yaw_rad[-1] > 0.0
+    assert traj.yaw_rad[0] == 0.0 and tuple(traj.position_xy_m[0]) == (sc.initial_state.x_m, 0.0)
+    # The profile at the board time of each sample (the stamps the drive node plays by).
+    t_board = (held + np.arange(150)) * sc.sample_time_s
+    np.testing.assert_array_equal(traj.drive_cmd, [sc.drive_command_at(t) for t in t_board])
+    # The reference shaped as the core runner shapes it, shifted by the held samples.
+    core = run_episode(sc, 'lqr', seed=sc.seed)
+    np.testing.assert_allclose(traj.drive_ref, core.drive_ref[held:held + 150], atol=1e-12)
+    assert set(drive_metrics(traj)) == {'velocity_rmse_mps', 'yaw_rate_rmse_dps'}
+
+
+def test_episode_log_of_a_planar_scenario_has_no_drive_arrays():
+    board = _board(False)
+    try:
+        _drive(board, (90, 90), 5)
+        log = board.episode_log()
+    finally:
+        board.stop()
+    assert 'drive_ref' not in log and 'yaw_rad' not in log
