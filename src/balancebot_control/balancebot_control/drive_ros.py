@@ -18,7 +18,8 @@ Topics (docs/driving.md):
 :class:`DriveFollower` is what the controller nodes (branch, classical) do with
 ``drive/reference``: per sensor sample (stamp) the reference of the same stamp; a sample whose
 reference has not come yet waits for it (the node bounds the wait in wall time and then takes
-the newest); once the newest reference is older than ``stale_s`` (0.5 s of sample time) it holds
+the newest; after such a timeout the next samples take the newest at once, until a reference
+comes again); once the newest reference is older than ``stale_s`` (0.5 s of sample time) it holds
 the last x_ref with v_ref = 0 (never a jump back to the parameter reference). Before the first
 reference of an episode it answers None: the node behaves exactly as without a drive node.
 :class:`StampedValue` is the same idea for ``yaw_torque_cmd`` in the classical node: the value of
@@ -266,12 +267,15 @@ class DriveInputsMixin:
         self._drive_waiting: dict[int, tuple[dict[str, Any], float]] = {}
         self._drive_now = time.monotonic
         self._drive_timer: Any = None
+        self._drive_missing = False
         self.drive_late = 0
         self._drive_sub = node.create_subscription(Odometry, 'drive/reference',
                                                    self._on_drive_reference, command_qos())
 
     def _compute(self, key: int, parts: dict[str, Any]) -> Any:
-        drive = self._drive.reference(key)
+        # After a wait timed out, the next samples do not wait until a reference comes again
+        # (a dead drive node delays one sample by drive_wait_s, not every one until stale).
+        drive = self._drive.reference(key, force=self._drive_missing)
         if drive == WAIT:
             waited = self._drive_waiting.get(key)
             self._drive_waiting[key] = (parts, waited[1] if waited else self._drive_now())
@@ -307,6 +311,7 @@ class DriveInputsMixin:
         if self._drive.newest_key is not None and key < self._drive.newest_key:
             self._drive.reset()            # the drive node restarted its episode
         self._drive.offer(key, ref.x_m, ref.x_dot_mps)
+        self._drive_missing = False
         if self._drive_timer is None:
             from balancebot_control.ros_conversions import steady_clock
 
@@ -321,8 +326,10 @@ class DriveInputsMixin:
         for k in sorted(self._drive_waiting):
             if now - self._drive_waiting[k][1] > self._drive_wait_s:
                 self.drive_late += 1
+                self._drive_missing = True
                 self._resolve_drive(k, force=True)
 
     def drive_restart(self) -> None:
         """A new episode of the samples: forget the waiting ones (references reset themselves)."""
         self._drive_waiting.clear()
+        self._drive_missing = False

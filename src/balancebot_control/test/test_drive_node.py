@@ -379,11 +379,11 @@ def test_classical_holds_the_last_x_ref_with_zero_speed_once_the_reference_is_st
     ctrl, odo = _core('lqr', scenario)
     rig.reference(0, 0.01, 0.3)
     node_main.spin_until(ex, lambda: rig.node._drive.active, 5.0)
-    # Sample 0 follows; sample 1 (no reference within drive_wait_s) takes the newest;
-    # sample 60 (0.6 s after the last reference) holds x_ref with v_ref 0.
+    # Sample 0 follows; sample 1 (no reference within drive_wait_s) takes the newest, sample 2
+    # at once (no second wait); sample 60 (0.6 s after the last reference) holds x_ref, v_ref 0.
     for n, (k, expected_ref) in enumerate(((0, (0.01, 0.3)), (1, (0.01, 0.3)),
-                                           (60, (0.01, 0.0)))):
-        theta, rate, angle, wheel_rate = SAMPLES[n]
+                                           (2, (0.01, 0.3)), (60, (0.01, 0.0)))):
+        theta, rate, angle, wheel_rate = SAMPLES[min(n, 2)]
         rig.sample(k * 10 * MS, theta, rate, angle, wheel_rate)
         msg = rig.wait_output(n + 1)
         x, x_dot = odo.update([angle, angle], [wheel_rate, wheel_rate], theta, rate)
