@@ -11,9 +11,11 @@ plant's ground truth. Tolerances, all physical:
   heading change over the whole turn 90 deg within 5 deg (the commanded 45 deg/s x 2 s);
 * the stop: the mean speed over 11-14 s (1 s after the stop command) within the same 0.1 m/s of
   0 (the fuzzy controllers then roll back toward the stopped x_ref at up to 0.1 m/s);
-* the graph equals the core episode runner up to the yaw loop's anti-windup (the core freezes
-  the yaw integral at the headroom the total torque leaves, the graph's drive node at its fixed
-  limit; the fusion/classical node clamp the same): both metrics within 5 % of the core's.
+* the drive node's references equal the core episode runner's (``Trajectory.drive_ref``) bit for
+  bit, and both drive metrics are within 5 % of the core's: the trajectories themselves are not
+  bit-identical (measured: a 1-ulp difference of the tilt through ``imu/data``'s quaternion,
+  ``pitch_to_quaternion`` not exact for every value, grows in the unstable dynamics; and the
+  core's yaw anti-windup uses the headroom the total leaves, the drive node its fixed limit).
 """
 
 from __future__ import annotations
@@ -86,8 +88,10 @@ def test_encoderless_scenario_drives_on_the_gyro():
     assert _spec(specs, 'drive').parameters['yaw_rate_source'] == 'gyro'
 
 
-def _ground_truth_run(controller, scenario='drive', cmd_vel=None, **settings):
-    """Run a scenario in the one-process lockstep graph; (status, t, v, yaw, yaw rate, node).
+def _ground_truth_run(controller, scenario='drive', cmd_vel=None, refs=None, **settings):
+    """Run a scenario in the one-process lockstep graph; (status, t, v, yaw, yaw rate, cmd_vel n).
+
+    ``refs`` (a dict) collects ``drive/reference`` by stamp: (x_ref, v_ref, yaw-rate ref).
 
     ``cmd_vel`` = (speed, yaw rate): a probe publishes it at 20 Hz (wall) the whole time.
     """
@@ -113,6 +117,15 @@ def _ground_truth_run(controller, scenario='drive', cmd_vel=None, **settings):
         truth[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
 
     monitor.node.create_subscription(Odometry, 'plant/ground_truth', keep, TRUTH_QOS)
+    if refs is not None:
+        from balancebot_control.drive_ros import drive_reference
+
+        def keep_ref(msg):
+            ref = drive_reference(msg)
+            refs[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = (
+                ref.x_m, ref.x_dot_mps, ref.yaw_rate_radps)
+
+        monitor.node.create_subscription(Odometry, 'drive/reference', keep_ref, command_qos())
     if cmd_vel is not None:
         pub = monitor.node.create_publisher(Twist, 'cmd_vel', command_qos())
         twist = Twist()
@@ -147,7 +160,8 @@ def test_drive_scenario_end_to_end_balances_drives_and_turns(controller):
     from balancebot_tuner.episode import run_episode
     from balancebot_tuner.metrics import drive_mask, drive_metrics
 
-    status, t, v, yaw, rate, _ = _ground_truth_run(controller)
+    refs: dict[int, tuple[float, float, float]] = {}
+    status, t, v, yaw, rate, _ = _ground_truth_run(controller, refs=refs)
     scenario = load_scenario('drive')
     assert status['state'] == 'finished' and not status['fallen'], status
     assert t[-1] == pytest.approx(scenario.duration_s)
@@ -164,7 +178,12 @@ def test_drive_scenario_end_to_end_balances_drives_and_turns(controller):
     graph = {'velocity_rmse_mps': float(np.sqrt(np.mean((v - cmd[:, 0])[scored] ** 2))),
              'yaw_rate_rmse_dps': float(np.degrees(np.sqrt(np.mean(
                  (rate - cmd[:, 1])[scored] ** 2))))}
-    core = drive_metrics(run_episode(scenario, controller))
+    trajectory = run_episode(scenario, controller)
+    # The graph also answers the final sample (t = 14 s), which the core does not record.
+    n = len(trajectory.t_s)
+    assert len(refs) in (n, n + 1)
+    assert np.array_equal(np.array([refs[k] for k in sorted(refs)][:n]), trajectory.drive_ref)
+    core = drive_metrics(trajectory)
     for key, value in core.items():
         assert graph[key] == pytest.approx(value, rel=0.05), key
 
