@@ -14,8 +14,8 @@ plant's ground truth. Tolerances, all physical:
 * the drive node's references equal the core episode runner's (``Trajectory.drive_ref``) bit for
   bit, and both drive metrics are within 5 % of the core's: the trajectories themselves are not
   bit-identical (measured: a 1-ulp difference of the tilt through ``imu/data``'s quaternion,
-  ``pitch_to_quaternion`` not exact for every value, grows in the unstable dynamics; and the
-  core's yaw anti-windup uses the headroom the total leaves, the drive node its fixed limit).
+  ``pitch_to_quaternion`` not exact for every value, grows in the unstable dynamics until a
+  sensor quantization step flips; docs/driving.md).
 """
 
 from __future__ import annotations
