@@ -11,11 +11,12 @@ plant's ground truth. Tolerances, all physical:
   heading change over the whole turn 90 deg within 5 deg (the commanded 45 deg/s x 2 s);
 * the stop: the mean speed over 11-14 s (1 s after the stop command) within the same 0.1 m/s of
   0 (the fuzzy controllers then roll back toward the stopped x_ref at up to 0.1 m/s);
-* the drive node's references equal the core episode runner's (``Trajectory.drive_ref``) bit for
-  bit, and both drive metrics are within 5 % of the core's: the trajectories themselves are not
-  bit-identical (measured: a 1-ulp difference of the tilt through ``imu/data``'s quaternion,
-  ``pitch_to_quaternion`` not exact for every value, grows in the unstable dynamics until a
-  sensor quantization step flips; docs/driving.md).
+* the graph reproduces the core episode runner: the drive node's references equal
+  ``Trajectory.drive_ref``, and the commands (``wheel_torque_cmd`` torque.y and torque.z) equal
+  ``torque_cmd_nm`` and ``yaw_torque_cmd_nm``, bit for bit, so the metrics agree to rounding
+  (the ground truth's decode with a yaw). Measured on this scenario's seed 0; other seeds can
+  differ by the 1-ulp tilt of ``imu/data``'s quaternion (``pitch_to_quaternion`` does not
+  round-trip every value, docs/driving.md).
 """
 
 from __future__ import annotations
@@ -91,7 +92,8 @@ def test_encoderless_scenario_drives_on_the_gyro():
 def _ground_truth_run(controller, scenario='drive', cmd_vel=None, refs=None, **settings):
     """Run a scenario in the one-process lockstep graph; (status, t, v, yaw, yaw rate, cmd_vel n).
 
-    ``refs`` (a dict) collects ``drive/reference`` by stamp: (x_ref, v_ref, yaw-rate ref).
+    ``refs`` (a dict) collects ``drive/reference`` by stamp under ``'ref'`` (x_ref, v_ref,
+    yaw-rate ref) and ``wheel_torque_cmd`` under ``'cmd'`` (torque.y, torque.z).
 
     ``cmd_vel`` = (speed, yaw rate): a probe publishes it at 20 Hz (wall) the whole time.
     """
@@ -119,13 +121,21 @@ def _ground_truth_run(controller, scenario='drive', cmd_vel=None, refs=None, **s
     monitor.node.create_subscription(Odometry, 'plant/ground_truth', keep, TRUTH_QOS)
     if refs is not None:
         from balancebot_control.drive_ros import drive_reference
+        from geometry_msgs.msg import WrenchStamped
+
+        def stamp(msg):
+            return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
         def keep_ref(msg):
             ref = drive_reference(msg)
-            refs[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = (
-                ref.x_m, ref.x_dot_mps, ref.yaw_rate_radps)
+            refs.setdefault('ref', {})[stamp(msg)] = (ref.x_m, ref.x_dot_mps, ref.yaw_rate_radps)
+
+        def keep_cmd(msg):
+            refs.setdefault('cmd', {})[stamp(msg)] = (msg.wrench.torque.y, msg.wrench.torque.z)
 
         monitor.node.create_subscription(Odometry, 'drive/reference', keep_ref, command_qos())
+        monitor.node.create_subscription(WrenchStamped, 'wheel_torque_cmd', keep_cmd,
+                                         command_qos())
     if cmd_vel is not None:
         pub = monitor.node.create_publisher(Twist, 'cmd_vel', command_qos())
         twist = Twist()
@@ -160,8 +170,8 @@ def test_drive_scenario_end_to_end_balances_drives_and_turns(controller):
     from balancebot_tuner.episode import run_episode
     from balancebot_tuner.metrics import drive_mask, drive_metrics
 
-    refs: dict[int, tuple[float, float, float]] = {}
-    status, t, v, yaw, rate, _ = _ground_truth_run(controller, refs=refs)
+    streams: dict[str, dict[int, tuple[float, ...]]] = {}
+    status, t, v, yaw, rate, _ = _ground_truth_run(controller, refs=streams)
     scenario = load_scenario('drive')
     assert status['state'] == 'finished' and not status['fallen'], status
     assert t[-1] == pytest.approx(scenario.duration_s)
@@ -172,20 +182,23 @@ def test_drive_scenario_end_to_end_balances_drives_and_turns(controller):
     heading = math.degrees(yaw[np.searchsorted(t, 9.0)] - yaw[np.searchsorted(t, 3.9)])
     assert abs(heading - 90.0) <= 5.0
     assert abs(np.mean(v[t >= 11.0])) <= 0.1
-    # The same metrics as the core runner's (docs/metrics.md), within 5 % of its values.
-    cmd = np.array([scenario.drive_command_at(tt) for tt in t])
-    scored = drive_mask(t, scenario.drive_change_times)
-    graph = {'velocity_rmse_mps': float(np.sqrt(np.mean((v - cmd[:, 0])[scored] ** 2))),
-             'yaw_rate_rmse_dps': float(np.degrees(np.sqrt(np.mean(
-                 (rate - cmd[:, 1])[scored] ** 2))))}
+    # The core runner on the same scenario and seed: the same references and commands.
     trajectory = run_episode(scenario, controller)
-    # The graph also answers the final sample (t = 14 s), which the core does not record.
-    n = len(trajectory.t_s)
-    assert len(refs) in (n, n + 1)
+    n = len(trajectory.t_s)          # the graph also answers the final sample (t = 14 s)
+    refs, cmds = streams['ref'], streams['cmd']
+    assert len(refs) in (n, n + 1) and len(cmds) >= n
     assert np.array_equal(np.array([refs[k] for k in sorted(refs)][:n]), trajectory.drive_ref)
-    core = drive_metrics(trajectory)
-    for key, value in core.items():
-        assert graph[key] == pytest.approx(value, rel=0.05), key
+    cmd_graph = np.array([cmds[k] for k in sorted(cmds)][:n])
+    assert np.array_equal(cmd_graph[:, 0], trajectory.torque_cmd_nm)
+    assert np.array_equal(cmd_graph[:, 1], trajectory.yaw_torque_cmd_nm)
+    # So the metrics (docs/metrics.md) agree, from the graph's ground truth.
+    cmd = np.array([scenario.drive_command_at(tt) for tt in t[:n]])
+    scored = drive_mask(t[:n], scenario.drive_change_times)
+    graph = {'velocity_rmse_mps': float(np.sqrt(np.mean((v[:n] - cmd[:, 0])[scored] ** 2))),
+             'yaw_rate_rmse_dps': float(np.degrees(np.sqrt(np.mean(
+                 (rate[:n] - cmd[:, 1])[scored] ** 2))))}
+    for key, value in drive_metrics(trajectory).items():
+        assert graph[key] == pytest.approx(value, rel=1e-9), key
 
 
 @pytest.mark.ros
