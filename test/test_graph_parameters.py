@@ -23,6 +23,8 @@ NODES = [
     ('balancebot_control.classical_node:ClassicalNode', {}),
     ('balancebot_control.wheel_estimator_node:WheelEstimatorNode', {}),
     ('balancebot_control.odometry_node:OdometryNode', {}),
+    ('balancebot_control.drive_node:DriveNode', {}),
+    ('balancebot_bringup.teleop_keyboard_node:TeleopKeyboard', {}),
     ('balancebot_description.description_node:DescriptionPublisher', {}),
     ('balancebot_bringup.live_view_node:LiveViewNode', {}),
     ('balancebot_tuner.tuner_node:TunerNode', {}),

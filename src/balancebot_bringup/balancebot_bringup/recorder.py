@@ -30,13 +30,18 @@ TOPIC_TYPES: dict[str, str] = {
     'u_x': 'geometry_msgs/msg/WrenchStamped',
     'wheel_torque_cmd': 'geometry_msgs/msg/WrenchStamped',
     'plant/ground_truth': 'nav_msgs/msg/Odometry',
+    'plant/ground_truth_pose': 'geometry_msgs/msg/PoseStamped',
+    'cmd_vel': 'geometry_msgs/msg/Twist',
+    'drive/reference': 'nav_msgs/msg/Odometry',
+    'yaw_torque_cmd': 'geometry_msgs/msg/WrenchStamped',
     'plant/applied_torque': 'geometry_msgs/msg/WrenchStamped',
     'plant/episode_status': 'std_msgs/msg/String',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 SENSOR_TOPICS = ('imu/data_raw', 'imu/data', 'joint_states')
 LATCHED_TOPICS = ('plant/episode_status',)
-HISTORY_TOPICS = ('plant/ground_truth', 'plant/applied_torque')  # transient local, depth 1000
+# transient local, depth 1000 (the plant's TRUTH_QOS)
+HISTORY_TOPICS = ('plant/ground_truth', 'plant/ground_truth_pose', 'plant/applied_torque')
 
 
 class RecorderError(RuntimeError):

@@ -17,11 +17,13 @@ nodes, and ``yaw_torque_cmd`` (WrenchStamped torque.z = ``dtau``), which the fus
 classical node) puts into ``wheel_torque_cmd`` within the headroom the total torque leaves.
 
 ``play_scenario: true`` plays the scenario's ``drive`` profile (``Scenario.drive_command_at`` of
-the sample time) instead of ``cmd_vel``. A ``cmd_vel`` that is not finite or beyond the bounds of a
-command (2 m/s, 360 deg/s) is dropped with a throttled warning and counted; one within them is
-clipped to the limits by the shaper. The same stamp arriving again (the lockstep plant re-sending)
-is answered with the same messages; an older stamp (the plant restarted its episode) restarts the
-shaper and the yaw loop, as ``~/reset`` does.
+the time since the episode's first sample: the sample time in the simulation, where stamps start
+at 0, and the same profile on the robot, whose stamps are ROS time) instead of ``cmd_vel``. A
+``cmd_vel`` that is not finite or beyond the bounds of a command (2 m/s, 360 deg/s) is dropped
+with a throttled warning and counted; one within them is clipped to the limits by the shaper.
+The same stamp arriving again (the lockstep plant re-sending) is answered with the same
+messages; an older stamp (the plant restarted its episode) restarts the shaper and the yaw loop,
+as ``~/reset`` does.
 
 ``/diagnostics`` (1 s): WARN when commands were dropped in the last period, else OK; values: the
 counts, whether ``cmd_vel`` is stale, the command and reference in effect, the yaw torque.
@@ -141,6 +143,7 @@ class DriveNode(NumericParametersMixin, Node):
         # State of the episode.
         self._last_key: int | None = None
         self._last_t: float | None = None
+        self._key0: int | None = None
         self._answer: tuple[WrenchStamped, Odometry] | None = None
         self.yaw_torque_nm = 0.0
         self.command = (0.0, 0.0)
@@ -260,6 +263,7 @@ class DriveNode(NumericParametersMixin, Node):
         self.yaw.reset()
         self._last_key = None
         self._last_t = None
+        self._key0 = None
         self._answer = None
         self.yaw_torque_nm = 0.0
 
@@ -283,7 +287,12 @@ class DriveNode(NumericParametersMixin, Node):
         if not dt > 0.0:
             self._warn(f'sample stamped {t:.6f} s skipped: dt {dt!r} <= 0')
             return
-        self.command = self._command(t)
+        if first or self._key0 is None:
+            self._key0 = key
+        # The profile plays from the episode's first sample (stamps are sample times in the
+        # simulation, ROS time on the robot: stamp_source host); integer stamps, so a stamp of 0
+        # first gives the sample time itself, bit for bit.
+        self.command = self._command(grid_seconds(key - self._key0, self._grid))
         try:
             # The episode's first sample gets the standing reference (as the core runner's
             # k = 0); every later one advances the shaper by its period.

@@ -232,7 +232,9 @@ def test_parameters_are_validated(ros):
                   parameter_overrides=[Parameter('play_scenario', value=True)])
 
 
-def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_vel(ros):
+@pytest.mark.parametrize('start_ns', [0, 1_765_000_123_456_789_000])
+def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_vel(ros, start_ns):
+    """The profile plays from the first sample: stamps from 0 (sim) or ROS time (the robot)."""
     from balancebot_sim.scenario import load_scenario
 
     ctx, ex, probe = ros
@@ -243,7 +245,7 @@ def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_ve
     # Samples around the t = 1 s and t = 4 s command changes (dt of the jumps: 1 s, 2.9 s).
     previous = 0
     for k in (0, 1, 99, 100, 101, 102, 400, 401):
-        ref, _ = rig.sample(_joints(k * 10 * MS))
+        ref, _ = rig.sample(_joints(start_ns + k * 10 * MS))
         expected = shaper.reference if k == 0 else shaper.update(
             *scenario.drive_command_at(k * 0.01), (k - previous) * 0.01)
         previous = k
