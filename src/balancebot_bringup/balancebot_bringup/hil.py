@@ -219,12 +219,14 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     import numpy as np
     import rclpy
     from balancebot_sim.scenario import load_scenario
-    from balancebot_tuner.episode import Trajectory
+    from balancebot_tuner.episode import Trajectory, scenario_drives
     from balancebot_tuner.metrics import (
         DEFAULT_BAND_DEG,
         DEFAULT_HOLD_S,
+        DRIVE_METRIC_NAMES,
         METRIC_NAMES,
         aggregate,
+        drive_metrics,
         episode_metrics,
     )
     from rclpy.context import Context
@@ -339,6 +341,13 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         raise HilError(msg)
     traj = Trajectory(**board.episode_log())
     metrics = episode_metrics(traj, band_deg=DEFAULT_BAND_DEG, hold_s=DEFAULT_HOLD_S)
+    names = METRIC_NAMES
+    if scenario_drives(scenario):
+        # The drive node plays the profile on the board's time (stamps), which runs H held
+        # periods ahead of the episode's: score the profile's command steps on that time.
+        shift = (board.release_ticks or 0) * scenario.sample_time_s
+        metrics.update(drive_metrics(dataclasses.replace(traj, t_s=traj.t_s + shift)))
+        names = (*METRIC_NAMES, *DRIVE_METRIC_NAMES)
     agg = aggregate([metrics])
     out: dict[str, Any] = {
         'controller': controller, 'scenario': scenario.name, 'seeds': 1,
@@ -346,7 +355,7 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         'fall_seeds': [int(scenario.seed)] if metrics['fell'] else [],
         'band_deg': float(DEFAULT_BAND_DEG), 'hold_s': float(DEFAULT_HOLD_S), 'options': {},
     }
-    for key in METRIC_NAMES:
+    for key in names:
         out[key] = agg[key]
     out['step_time_us'] = None
     out['step_time_p99_us'] = None

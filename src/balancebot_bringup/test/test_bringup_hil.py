@@ -58,6 +58,20 @@ class _Graph:
         return self._pubs.get(topic, 0)
 
 
+def test_hil_drives_the_drive_scenario_through_the_serial_link() -> None:
+    """torque.z -> left/right PWM -> the simulated board turns; drive metrics on board time.
+
+    A robot that stood still would score 0.245 m/s and 15.0 deg/s on this profile (the commands'
+    RMS over the scored samples); lqr measured 0.101 m/s and 1.13 deg/s here, 0.111 m/s and
+    0.56 deg/s in the core runner (seed 0).
+    """
+    result = run_hil('drive', 'lqr', runner='one', timeout_s=150.0, mode='lockstep')
+    assert result['fell'] == 0
+    assert result['velocity_rmse_mps']['n'] == 1
+    assert result['velocity_rmse_mps']['mean'] < 0.15
+    assert result['yaw_rate_rmse_dps']['mean'] < 5.0
+
+
 @pytest.mark.parametrize(('diagnostics', 'released'), [
     ({'imu_subscribers': '1', 'joint_state_subscribers': '2', 'command_publishers': '1'}, True),
     ({'imu_subscribers': '1', 'joint_state_subscribers': '1', 'command_publishers': '1'}, False),

@@ -232,13 +232,14 @@ def test_parameters_are_validated(ros):
                   parameter_overrides=[Parameter('play_scenario', value=True)])
 
 
-@pytest.mark.parametrize('start_ns', [0, 1_765_000_123_456_789_000])
-def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_vel(ros, start_ns):
-    """The profile plays from the first sample: stamps from 0 (sim) or ROS time (the robot)."""
+@pytest.mark.parametrize(('start_ns', 'grid_s'), [(0, 0.01), (1_765_000_123_456_789_000, 0.0)])
+def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_vel(ros, start_ns,
+                                                                                 grid_s):
+    """By sample time on the plant's grid; from the first sample with ROS-time stamps (robot)."""
     from balancebot_sim.scenario import load_scenario
 
     ctx, ex, probe = ros
-    rig = Rig(ctx, ex, probe, scenario='drive', play_scenario=True)
+    rig = Rig(ctx, ex, probe, scenario='drive', play_scenario=True, sample_grid_s=grid_s)
     scenario = load_scenario('drive')
     rig.command(-0.3, 0.0)                     # ignored while playing
     shaper = VelocityShaper(DriveLimits(), scenario.x_ref_m)
@@ -246,11 +247,17 @@ def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_ve
     previous = 0
     for k in (0, 1, 99, 100, 101, 102, 400, 401):
         ref, _ = rig.sample(_joints(start_ns + k * 10 * MS))
+        t_play = k * 0.01 if grid_s else (k * 10 * MS) * 1e-9
         expected = shaper.reference if k == 0 else shaper.update(
-            *scenario.drive_command_at(k * 0.01), (k - previous) * 0.01)
+            *scenario.drive_command_at(t_play), (k - previous) * 0.01)
         previous = k
-        assert drive_reference(ref) == expected, k
-        assert rig.node.command == scenario.drive_command_at(k * 0.01)
+        got = drive_reference(ref)
+        if grid_s:
+            assert got == expected, k
+        else:   # dt from float seconds of ROS time: 2.4e-7 s resolution at 1.77e9 s
+            assert (got.x_m, got.x_dot_mps, got.yaw_rate_radps) == pytest.approx(
+                (expected.x_m, expected.x_dot_mps, expected.yaw_rate_radps), abs=1e-5), k
+        assert rig.node.command == scenario.drive_command_at(t_play)
     assert rig.node.command == (0.3, math.radians(45.0))
     _, message, values = rig.node.diagnostic_status()
     assert values['source'] == 'scenario' and 'playing' in message
