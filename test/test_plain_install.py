@@ -41,7 +41,7 @@ NODES = {
     'wheel_dflc': '~/reset', 'branch': '~/reset', 'fusion': '~/reset', 'classical': '~/reset',
     'tuner': '~/cancel', 'serial_bridge': 'log:serial bridge on', 'odometry': '~/reset',
     'description_publisher': 'log:robot_description published', 'live_view': 'log:live view on',
-    'wheel_estimator': '~/reset',
+    'wheel_estimator': '~/reset', 'drive': '~/reset',
 }
 #: Long-running non-node executables -> the line they print once up.
 SERVICES = {'sim_board': 'simulated board on'}

@@ -78,6 +78,10 @@ UPWARD_TEST_IMPORTS = {
     ('balancebot_control', 'test_wheel_estimator_graph.py'): {'balancebot_tuner',
                                                               'balancebot_bringup'},
     ('balancebot_control', 'test_wheel_estimator_node.py'): {'balancebot_bringup'},
+    ('balancebot_sim', 'test_plant_node_yaw.py'): {'balancebot_bringup', 'balancebot_control'},
+    ('balancebot_sim', 'test_sim_golden.py'): {'balancebot_tuner'},
+    ('balancebot_control', 'test_fusion_yaw.py'): {'balancebot_bringup'},
+    ('balancebot_control', 'test_fusion_yaw_graph.py'): {'balancebot_bringup'},
 }
 
 

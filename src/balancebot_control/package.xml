@@ -38,7 +38,9 @@
        * balancebot_tuner, balancebot_bringup (integration tests of the encoder-less estimate):
          test_wheel_estimator.py (the tuner's episode runner), test_wheel_estimator_graph.py
          (the bringup's graph runner + the tuner's runner), test_wheel_estimator_node.py (the
-         bringup's test helpers); both depend on this package (a cycle as above). -->
+         bringup's test helpers); both depend on this package (a cycle as above).
+       * balancebot_bringup: test_fusion_yaw.py and test_fusion_yaw_graph.py (the fusion's yaw
+         torque, with the bringup's test helpers and graph); a cycle as above. -->
 
   <export>
     <build_type>ament_python</build_type>

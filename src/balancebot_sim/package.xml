@@ -26,9 +26,11 @@
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- Not declared on purpose: balancebot_control and balancebot_bringup, imported by the
-       integration test test_encoders_plant_node.py (the plant node without encoders, driven by
-       the bringup's test helpers and the control estimator); both depend on this package, so a
-       test_depend would make a cycle. -->
+       integration tests test_encoders_plant_node.py (the plant node without encoders, driven by
+       the bringup's test helpers and the control estimator) and test_plant_node_yaw.py (the
+       turning plant node against the core, with the control conversions); balancebot_tuner,
+       imported by test_sim_golden.py (sha256 goldens of run_episode on the planar scenarios);
+       all depend on this package, so a test_depend would make a cycle. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -72,9 +72,8 @@ def test_equal_pwm_is_the_planar_board_bit_for_bit():
 
 @pytest.mark.parametrize('held', [0, 7])
 def test_episode_log_of_a_drive_scenario_has_the_drive_arrays(held):
+    from balancebot_control.drive import DriveLimits, VelocityShaper
     from balancebot_control.lqr import design_lqr
-    from balancebot_tuner.episode import Trajectory, run_episode
-    from balancebot_tuner.metrics import drive_metrics
 
     sc = load_scenario('drive', {'duration_s': 2.0})
     board = SimBoard(sc, mode='lockstep', release_after=1)
@@ -91,20 +90,24 @@ def test_episode_log_of_a_drive_scenario_has_the_drive_arrays(held):
     finally:
         board.stop()
     assert board.release_ticks == held
-    traj = Trajectory(**log)
-    assert traj.drives and len(traj) == 150
-    assert traj.position_xy_m.shape == (150, 2) and traj.yaw_rad.shape == (150,)
-    assert not traj.fallen
-    assert np.mean(traj.yaw_torque_cmd_nm) > 0.0             # the PWM pairs' left turn
-    assert traj.yaw_rate_radps[-1] > 0.0 and traj.yaw_rad[-1] > 0.0
-    assert traj.yaw_rad[0] == 0.0 and tuple(traj.position_xy_m[0]) == (sc.initial_state.x_m, 0.0)
+    assert len(log['t_s']) == 150 and not log['fallen']
+    assert log['position_xy_m'].shape == (150, 2) and log['yaw_rad'].shape == (150,)
+    assert np.mean(log['yaw_torque_cmd_nm']) > 0.0             # the PWM pairs' left turn
+    assert log['yaw_rate_radps'][-1] > 0.0 and log['yaw_rad'][-1] > 0.0
+    assert log['yaw_rad'][0] == 0.0
+    assert tuple(log['position_xy_m'][0]) == (sc.initial_state.x_m, 0.0)
     # The profile at the board time of each sample (the stamps the drive node plays by).
     t_board = (held + np.arange(150)) * sc.sample_time_s
-    np.testing.assert_array_equal(traj.drive_cmd, [sc.drive_command_at(t) for t in t_board])
-    # The reference shaped as the core runner shapes it, shifted by the held samples.
-    core = run_episode(sc, 'lqr', seed=sc.seed)
-    np.testing.assert_allclose(traj.drive_ref, core.drive_ref[held:held + 150], atol=1e-12)
-    assert set(drive_metrics(traj)) == {'velocity_rmse_mps', 'yaw_rate_rmse_dps'}
+    np.testing.assert_array_equal(log['drive_cmd'], [sc.drive_command_at(t) for t in t_board])
+    # The reference shaped as the drive node (and the core runner) shapes it from board sample
+    # 0: standing at sample 0, one shaper step per period, shifted by the held samples.
+    shaper = VelocityShaper(DriveLimits(), sc.x_ref_m)
+    refs = [shaper.reference]
+    for k in range(1, held + 150):
+        refs.append(shaper.update(*sc.drive_command_at(k * sc.sample_time_s),
+                                  sc.sample_time_s))
+    want = [(r.x_m, r.x_dot_mps, r.yaw_rate_radps) for r in refs[held:]]
+    np.testing.assert_array_equal(log['drive_ref'], want)
 
 
 def test_episode_log_of_a_planar_scenario_has_no_drive_arrays():

@@ -130,11 +130,27 @@ def run(node: Any, reader: KeyReader, executor: Any, clock: Any = time.monotonic
         node.key(key, clock())
 
 
+def build_parser() -> Any:
+    """``teleop_keyboard --help``: what it does and the keys (ROS arguments pass through)."""
+    import argparse
+
+    return argparse.ArgumentParser(
+        prog='teleop_keyboard', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Keyboard teleop: keys -> cmd_vel (geometry_msgs/Twist) for the drive node. '
+                    'Parameters through --ros-args -p NAME:=VALUE (speed_mps, turn_dps, '
+                    'max_speed_mps, max_turn_dps, key_timeout_s, rate_hz).',
+        epilog=key_map_text(TeleopState(), TeleopLimits(), 10.0))
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run balancebot_bringup teleop_keyboard``."""
     import signal
 
     import rclpy
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if args is None else ['teleop_keyboard', *args]
+    build_parser().parse_args(remove_ros_args(args=argv)[1:])   # --help exits here
     from balancebot_node_helpers.node_main import make_executor
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions

@@ -39,7 +39,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, multiple: bool = 
                             help='built-in scenario names or YAML files (default: case1)')
     else:
         parser.add_argument('--scenario', default='case1', metavar='NAME|PATH',
-                            help='built-in scenario (case1, case2, experiment) or a YAML file')
+                            help='built-in scenario (case1, case2, case1-encoderless, drive, '
+                                 'experiment) or a YAML file')
     parser.add_argument('--seeds', type=int, default=20, metavar='N',
                         help='number of noise seeds (default: 20)')
     parser.add_argument('--seed-start', type=int, default=None, metavar='S',
