@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from typing import Any
 
 from balancebot_node_helpers import node_main
@@ -29,26 +28,8 @@ def require(condition: bool, reason: str) -> None:
 EXECUTORS = node_main.EXECUTORS
 
 
-@contextmanager
-def ros_context(executor: str | None = None) -> Iterator[tuple[Any, Any]]:
-    """A private ``Context`` + an executor (shut down afterwards).
-
-    ``executor``: ``events`` | ``single``; None takes ``$BALANCEBOT_EXECUTOR`` (else events).
-    """
-    import rclpy
-    from rclpy.context import Context
-
-    ctx = Context()
-    rclpy.init(context=ctx)
-    executor = node_main.make_executor(ctx, executor)
-    try:
-        yield ctx, executor
-    finally:
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown(context=ctx)
+#: A private Context + an executor, shut down afterwards (written once, in node_main).
+ros_context = node_main.ros_context
 
 
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float = 10.0) -> bool:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from balancebot_node_helpers.node_main import trigger_callback
 from balancebot_node_helpers.parameters import NumericParametersMixin
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
@@ -167,7 +168,9 @@ class DriveNode(NumericParametersMixin, Node):
             self._sample_sub = self.create_subscription(Imu, 'imu/data_raw', self._on_gyro,
                                                         qos_profile_sensor_data)
         self.diagnostics = diagnostics.Diagnostics(self, 'drive', update=self.diagnostic_status)
-        self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
+        self._reset_srv = self.create_service(
+            Trigger, '~/reset',
+            trigger_callback(self.restart, 'drive reset: standing at the scenario x_ref_m'))
 
     # -- parameters -----------------------------------------------------------------------------
 
@@ -313,13 +316,6 @@ class DriveNode(NumericParametersMixin, Node):
     def reference(self) -> DriveReference:
         """The reference of the last sample (the reset one before any)."""
         return self.shaper.reference
-
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        del request
-        self.restart()
-        response.success = True
-        response.message = 'drive reset: standing at the scenario x_ref_m'
-        return response
 
     def diagnostic_status(self) -> tuple[str, str, dict[str, Any]]:
         """(level, message, values) of ``/diagnostics`` (see module docstring)."""

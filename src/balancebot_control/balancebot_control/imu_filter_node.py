@@ -19,6 +19,7 @@ import math
 import time
 from typing import Any
 
+from balancebot_node_helpers.node_main import trigger_callback
 from balancebot_node_helpers.parameters import NumericParametersMixin
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -80,7 +81,8 @@ class ImuFilterNode(NumericParametersMixin, Node):
         self._pub = self.create_publisher(Imu, 'imu/data', qos_profile_sensor_data)
         self._sub = self.create_subscription(Imu, 'imu/data_raw', self._on_imu,
                                              qos_profile_sensor_data)
-        self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
+        self._reset_srv = self.create_service(
+            Trigger, '~/reset', trigger_callback(self.reset, 'tilt filter reset'))
         self._last_ns: int | None = None
         self._last_out: Imu | None = None
         self._last_input = time.monotonic()
@@ -125,13 +127,6 @@ class ImuFilterNode(NumericParametersMixin, Node):
         self._estimator.reset()
         self._last_ns = None
         self._last_out = None
-
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        del request
-        self.reset()
-        response.success = True
-        response.message = 'tilt filter reset'
-        return response
 
     def _skip(self, kind: str, why: str) -> None:
         self.skipped += 1

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from balancebot_node_helpers.node_main import trigger_callback
 from balancebot_node_helpers.parameters import NumericParametersMixin
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
@@ -155,7 +156,8 @@ class OdometryNode(NumericParametersMixin, SampleInputsMixin, Node):
                                                  qos_profile_sensor_data)
         self._joint_sub = self.create_subscription(JointState, 'joint_states', self._on_joints,
                                                    qos_profile_sensor_data)
-        self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
+        self._reset_srv = self.create_service(
+            Trigger, '~/reset', trigger_callback(self.reset, 'odometry reset'))
 
     def _noise(self, changes: dict[str, float]) -> OdometryNoise:
         values = {p: float(changes.get(p, self.get_parameter(p).value)) for p in NOISE_PARAMS}
@@ -219,13 +221,6 @@ class OdometryNode(NumericParametersMixin, SampleInputsMixin, Node):
         self._pairs.reset()
         self.odometry.reset()
         self._last_published = None
-
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        del request
-        self.reset()
-        response.success = True
-        response.message = 'odometry reset'
-        return response
 
 
 def main(args: list[str] | None = None) -> None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from balancebot_node_helpers.node_main import trigger_callback
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -77,7 +78,8 @@ class WheelEstimatorNode(Node):
                                                  qos_profile_sensor_data)
         self._cmd_sub = self.create_subscription(WrenchStamped, 'wheel_torque_cmd',
                                                  self._on_command, command_qos())
-        self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
+        self._reset_srv = self.create_service(
+            Trigger, '~/reset', trigger_callback(self.reset, 'wheel estimate reset'))
         self.estimated = 0
         self.dropped = 0
         self.late_commands = 0
@@ -94,13 +96,6 @@ class WheelEstimatorNode(Node):
         self._pending: tuple[int, float, float] | None = None
         self._last_ns: int | None = None
         self._last_out: JointState | None = None
-
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        del request
-        self.reset()
-        response.success = True
-        response.message = 'wheel estimate reset'
-        return response
 
     def diagnostic_status(self) -> tuple[str, str, dict[str, Any]]:
         """(level, message, values) of ``/diagnostics`` (module docstring)."""

@@ -39,7 +39,6 @@ from balancebot_control.ros_conversions import (
 from balancebot_sim.scenario import load_scenario
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -54,14 +53,11 @@ R, D = 0.04, 0.14          # case1 wheel radius and base (PlantParams defaults)
 
 @pytest.fixture
 def ros():
-    """A private context, an executor and a probe node (the context's shutdown ends them)."""
-    ctx = Context()
-    rclpy.init(context=ctx)
-    ex = node_main.make_executor(ctx)
-    probe = Node('drive_probe', context=ctx)
-    ex.add_node(probe)
-    yield ctx, ex, probe
-    ex.shutdown(timeout_sec=1.0)
+    """A private context, an executor and a probe node (nodes and context shut down after)."""
+    with node_main.ros_context() as (ctx, ex):
+        probe = Node('drive_probe', context=ctx)
+        ex.add_node(probe)
+        yield ctx, ex, probe
     rclpy.try_shutdown(context=ctx)
 
 
@@ -342,15 +338,21 @@ def _core(name, scenario):
     return ctrl, WheelOdometry(scenario.plant.wheel_radius_m, scenario.initial_state.x_m)
 
 
-@pytest.mark.ros
-def test_classical_follows_the_reference_of_each_stamp_and_adds_the_yaw_torque(ros):
+def _classical_rig(ros, drive_wait_s):
+    """An lqr classical node on case1 in a FollowRig, and its core twin (controller, odometry)."""
     from balancebot_control.classical_node import ClassicalNode
 
     ctx, ex, probe = ros
     rig = FollowRig(ctx, ex, probe, ClassicalNode, 'wheel_torque_cmd', controller='lqr',
-              sample_grid_s=0.01, drive_wait_s=5.0)
+                    sample_grid_s=0.01, drive_wait_s=drive_wait_s)
     scenario = load_scenario('case1')
-    ctrl, odo = _core('lqr', scenario)
+    return (rig, scenario, *_core('lqr', scenario))
+
+
+@pytest.mark.ros
+def test_classical_follows_the_reference_of_each_stamp_and_adds_the_yaw_torque(ros):
+    rig, scenario, ctrl, odo = _classical_rig(ros, drive_wait_s=5.0)
+    ex = rig.ex
     refs = [(0.0, 0.0), (0.002, 0.1), (0.005, 0.2)]
     yaw = [0.05, -0.3, 1.9]
     for k, ((theta, rate, angle, wheel_rate), (x_ref, v_ref)) in enumerate(
@@ -379,13 +381,8 @@ def test_classical_follows_the_reference_of_each_stamp_and_adds_the_yaw_torque(r
 
 @pytest.mark.ros
 def test_classical_holds_the_last_x_ref_with_zero_speed_once_the_reference_is_stale(ros):
-    from balancebot_control.classical_node import ClassicalNode
-
-    ctx, ex, probe = ros
-    rig = FollowRig(ctx, ex, probe, ClassicalNode, 'wheel_torque_cmd', controller='lqr',
-              sample_grid_s=0.01, drive_wait_s=0.05)
-    scenario = load_scenario('case1')
-    ctrl, odo = _core('lqr', scenario)
+    rig, scenario, ctrl, odo = _classical_rig(ros, drive_wait_s=0.05)
+    ex = rig.ex
     rig.reference(0, 0.01, 0.3)
     node_main.spin_until(ex, lambda: rig.node._drive.active, 5.0)
     # Sample 0 follows; sample 1 (no reference within drive_wait_s) takes the newest, sample 2

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from balancebot_control.odometry import RobotOdometry
 from balancebot_control.odometry_node import OdometryNode
 from balancebot_control.ros_conversions import (
@@ -16,7 +15,6 @@ from balancebot_control.ros_conversions import (
     stamp_key,
 )
 from nav_msgs.msg import Odometry
-from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -33,19 +31,10 @@ MS = 1_000_000
 @pytest.fixture
 def ros():
     """A private context, an executor (BALANCEBOT_EXECUTOR, else events) and a probe node."""
-    ctx = Context()
-    rclpy.init(context=ctx)
-    ex = node_main.make_executor(ctx)
-    probe = Node('odometry_probe', context=ctx)
-    ex.add_node(probe)
-    try:
+    with node_main.ros_context() as (ctx, ex):
+        probe = Node('odometry_probe', context=ctx)
+        ex.add_node(probe)
         yield ctx, ex, probe
-    finally:
-        for node in list(ex.get_nodes()):
-            ex.remove_node(node)
-            node.destroy_node()
-        ex.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown(context=ctx)
 
 
 def _spin_until(ex, done, timeout_s=10.0):

@@ -13,7 +13,8 @@ from __future__ import annotations
 import gc
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 #: The executor kinds: rclpy's experimental ``EventsExecutor`` and ``SingleThreadedExecutor``.
@@ -206,3 +207,39 @@ def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float, *,
             return False
         executor.spin_once(timeout_sec=period_s)
     return True
+
+
+def trigger_callback(action: Callable[[], Any], message: str) -> Callable[[Any, Any], Any]:
+    """A std_srvs/Trigger service callback: run ``action()``, answer success with ``message``.
+
+    For the nodes' ``~/reset`` services (``node.create_service(Trigger, '~/reset', ...)``).
+    """
+    def on_trigger(request: Any, response: Any) -> Any:
+        del request
+        action()
+        response.success = True
+        response.message = message
+        return response
+    return on_trigger
+
+
+@contextmanager
+def ros_context(executor: str | None = None) -> Iterator[tuple[Any, Any]]:
+    """A private ``Context`` + an executor (tests; nodes and context shut down afterwards).
+
+    ``executor``: ``events`` | ``single``; None takes ``$BALANCEBOT_EXECUTOR`` (else events).
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = make_executor(ctx, executor)
+    try:
+        yield ctx, ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=ctx)
