@@ -323,11 +323,15 @@ class DriveInputsMixin:
 
     def _on_drive_wait_check(self) -> None:
         now = self._drive_now()
+        late = sum(now - since > self._drive_wait_s for _, since in self._drive_waiting.values())
+        if not late:
+            return
+        self.drive_late += late
+        self._drive_missing = True
+        # Every waiting sample goes now, in stamp order: the later ones must not come after the
+        # samples that _compute answers at once from here on (controllers step in order).
         for k in sorted(self._drive_waiting):
-            if now - self._drive_waiting[k][1] > self._drive_wait_s:
-                self.drive_late += 1
-                self._drive_missing = True
-                self._resolve_drive(k, force=True)
+            self._resolve_drive(k, force=True)
 
     def drive_restart(self) -> None:
         """A new episode of the samples: forget the waiting ones (references reset themselves)."""

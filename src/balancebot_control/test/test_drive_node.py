@@ -17,6 +17,7 @@ from balancebot_control.drive_node import DriveNode
 from balancebot_control.drive_ros import (
     WAIT,
     DriveFollower,
+    DriveInputsMixin,
     DriveRosError,
     StampedValue,
     drive_reference,
@@ -279,6 +280,46 @@ def test_follower_answers_none_until_a_reference_then_by_stamp_wait_and_hold():
     assert f2.reference(0) is None and not f2.active
     with pytest.raises(DriveRosError, match='stale_s must be a finite number > 0'):
         DriveFollower(stale_s=0.0)
+
+
+class _WaitStub(DriveInputsMixin):
+    """The mixin's waiting rules without a node: a fake wall clock, answers in order."""
+
+    def __init__(self, wait_s):
+        self._drive = DriveFollower(stale_s=0.5)
+        self._drive_wait_s = wait_s
+        self._drive_waiting = {}
+        self.now = 0.0
+        self._drive_now = lambda: self.now
+        self._drive_missing = False
+        self.drive_late = 0
+        self.answered = []
+        self._pairs = self
+
+    def answer(self, key, out):
+        self.answered.append(out)
+
+    def sample(self, key, now):
+        self.now = now
+        out = self._compute(key, {})
+        if out is not None:
+            self.answered.append(out)
+
+    def _compute_sample(self, key, parts, drive):
+        return key
+
+
+def test_a_timed_out_wait_releases_every_waiting_sample_in_stamp_order():
+    stub = _WaitStub(wait_s=0.02)
+    stub._drive.offer(0, 0.0, 0.0)          # references flow: later samples wait for theirs
+    stub.sample(10 * MS, 0.010)
+    stub.sample(20 * MS, 0.020)
+    assert stub.answered == []
+    stub.now = 0.031                         # sample 10 waited 21 ms, sample 20 only 11 ms
+    stub._on_drive_wait_check()
+    stub.sample(30 * MS, 0.031)              # the drive node is missing: answered at once
+    assert stub.answered == [10 * MS, 20 * MS, 30 * MS]
+    assert stub.drive_late == 1
 
 
 def test_stamped_value_uses_the_sample_stamp_else_the_newest_fresh_else_zero():
