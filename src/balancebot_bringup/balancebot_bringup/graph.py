@@ -210,30 +210,18 @@ def resolve_controller(name: str) -> tuple[str, dict[str, Any], str]:
         'learning rates runs (untuned)')
 
 
-def scenario_sample_time(scenario: str) -> float:
-    """Ts of a scenario (s), for the bit-exact stamp grid of the simulated plant."""
-    from balancebot_sim.scenario import load_scenario
+def drives(config: GraphConfig, scenario: Any = None) -> bool:
+    """True when the graph of ``config`` has the drive node (``drive`` or a drive profile).
 
-    return float(load_scenario(scenario).sample_time_s)
+    ``scenario``: ``config.scenario`` already loaded (None loads it).
+    """
+    if config.drive:
+        return True
+    if scenario is None:
+        from balancebot_sim.scenario import load_scenario
 
-
-def scenario_has_encoders(scenario: str) -> bool:
-    """``sensors.encoders`` of a scenario (False: the encoder-less prototype)."""
-    from balancebot_sim.scenario import load_scenario
-
-    return bool(load_scenario(scenario).sensors.encoders)
-
-
-def scenario_has_drive(scenario: str) -> bool:
-    """True when the scenario has a ``drive`` profile (the graph then drives by itself)."""
-    from balancebot_sim.scenario import load_scenario
-
-    return bool(tuple(getattr(load_scenario(scenario), 'drive', ()) or ()))
-
-
-def drives(config: GraphConfig) -> bool:
-    """True when the graph of ``config`` has the drive node (``drive`` or a drive profile)."""
-    return config.drive or scenario_has_drive(config.scenario)
+        scenario = load_scenario(config.scenario)
+    return bool(scenario.drive)
 
 
 def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpec, ...] = (),
@@ -251,8 +239,12 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
         merged.update(config.overrides.get(node, {}))
         return merged
 
+    from balancebot_sim.scenario import load_scenario
+
+    scenario = load_scenario(config.scenario)   # Ts, encoders and the drive profile, once
     common: dict[str, Any] = {'scenario': config.scenario, 'seed': config.seed}
-    grid = scenario_sample_time(config.scenario) if config.source == 'sim' else 0.0
+    # The bit-exact stamp grid of the simulated plant.
+    grid = float(scenario.sample_time_s) if config.source == 'sim' else 0.0
     # Replay (source none): the nodes' clock is the replayed /clock (see module docstring).
     clock: dict[str, Any] = {'use_sim_time': True} if config.source == 'none' else {}
     specs: list[NodeSpec] = []
@@ -273,7 +265,7 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
                             max_age_s=None if config.source == 'sim'
                             else mode_settings.get('imu_max_age_s'), **clock)))
     effective, options, _note = resolve_controller(config.controller)
-    driving = drives(config)
+    driving = drives(config, scenario)
     # Followers of drive/reference: how long a sample waits for its reference (mode settings).
     follow: dict[str, Any] = {'drive_wait_s': mode_settings.get('drive_wait_s')} if driving \
         else {}
@@ -298,13 +290,13 @@ def build_graph(config: GraphConfig, extra_nodes: list[NodeSpec] | tuple[NodeSpe
                                 stale_timeout_s=mode_settings.get('fusion_stale_timeout_s'),
                                 yaw_paired=yaw_paired, **clock)))
     if driving:
-        encoders = config.source != 'sim' or scenario_has_encoders(config.scenario)
+        encoders = config.source != 'sim' or scenario.sensors.encoders
         specs.append(NodeSpec('drive', 'balancebot_control', 'drive',
                               'balancebot_control.drive_node:DriveNode',
                               p('drive', scenario=config.scenario, sample_grid_s=grid,
-                                play_scenario=scenario_has_drive(config.scenario),
+                                play_scenario=bool(scenario.drive),
                                 yaw_rate_source='encoders' if encoders else 'gyro', **clock)))
-    if config.source == 'sim' and not scenario_has_encoders(config.scenario):
+    if config.source == 'sim' and not scenario.sensors.encoders:
         # The paper's prototype: no encoders, so the plant publishes no joint_states and the
         # wheel_estimator stands in for them (docs/encoderless.md); controllers unchanged.
         specs.append(NodeSpec('wheel_estimator', 'balancebot_control', 'wheel_estimator',

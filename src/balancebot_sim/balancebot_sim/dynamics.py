@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -325,6 +325,7 @@ def yaw_acceleration(yaw_rate_radps: float, yaw_torque_nm: float,
             / params.yaw_inertia_total)
 
 
+@lru_cache(maxsize=64)   # a = D_psi / I and Ts are fixed: the same z every period
 def _phi2(z: float) -> float:
     """``(z - 1 + exp(-z)) / z^2`` = sum_n (-z)^n / (n + 2)!, accurate also for small z."""
     if abs(z) < 0.5:  # series; 18 terms: the remainder is below 1e-16 relative

@@ -196,8 +196,6 @@ class Simulator:
         self._s = s = tuple(new.tolist())
         if turning or self._xy is not None:  # once turned, the position follows the heading
             self._step_yaw(dtau, x0, s[0])
-        else:
-            self._yaw_acc = 0.0
         self.k += 1
         self.t_s = self.k * ts
         self.applied_torque_nm = tau

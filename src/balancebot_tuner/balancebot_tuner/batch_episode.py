@@ -237,15 +237,11 @@ def run_batch(jobs: Sequence[EpisodeJob | Sequence[Any]], *,
         if not isinstance(job.controller, str):
             msg = f'episode job {i}: controller must be a registry name, got {job.controller!r}'
             raise EpisodeError(msg)
-        if scenario_drives(job.scenario) or scenario_drives(job.plant_scenario):
+        # Drive scenarios (no yaw in the batched plant) and unbatchable estimators: scalar.
+        drives = scenario_drives(job.scenario) or scenario_drives(job.plant_scenario)
+        prepared = None if drives else _prepare(i, job)
+        if prepared is None or not batchable(prepared.estimator):
             results[i] = run_episode(job.scenario, job.controller, job.seed,
-                                     dict(job.controller_options or {}),
-                                     dict(job.estimator_options or {}),
-                                     plant_scenario=job.plant_scenario)
-            continue
-        prepared = _prepare(i, job)
-        if not batchable(prepared.estimator):
-            results[i] = run_episode(job.scenario, job.controller, prepared.seed,
                                      dict(job.controller_options or {}),
                                      dict(job.estimator_options or {}),
                                      plant_scenario=job.plant_scenario)
