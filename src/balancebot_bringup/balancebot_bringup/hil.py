@@ -60,6 +60,10 @@ MATCH_KEYS = (('imu_subscribers', 'imu/data_raw', 'sub'),
               ('joint_state_subscribers', 'joint_states', 'sub'),
               ('command_publishers', 'wheel_torque_cmd', 'pub'))
 RESET_NODES = ('tilt_dflc', 'wheel_dflc', 'classical', 'fusion')   # ~/reset before release
+#: One service attempt waits at most this long for its answer, then the (idempotent) request is
+#: sent again: Fast DDS drops a response when the client's response reader is not matched on the
+#: server side within 100 ms (rmw_fastrtps#467), and a lost answer must not wait out the run.
+SERVICE_ATTEMPT_S = 3.0
 
 
 class HilError(RuntimeError):
@@ -76,6 +80,26 @@ class HilContext:
         self.notes: dict[str, Any] = {}
 
 
+def _call_idempotent(executor: Any, client: Any, request: Any, *, end: float,
+                     dead: Any = lambda: {}, attempt_s: float = SERVICE_ATTEMPT_S) -> Any:
+    """The response to ``request``, sent again every ``attempt_s`` unanswered; None at ``end``.
+
+    Only for requests that may be served twice (arm, reset before the release).
+    """
+    while time.monotonic() < end and not dead():
+        if not client.service_is_ready():
+            executor.spin_once(timeout_sec=0.02)
+            continue
+        future = client.call_async(request)
+        give_up = min(end, time.monotonic() + attempt_s)
+        while not future.done() and time.monotonic() < give_up:
+            executor.spin_once(timeout_sec=0.02)
+        if future.done():
+            return future.result()
+        client.remove_pending_request(future)   # lost on the way: ask again
+    return None
+
+
 def _arm_bridge(node: Any, executor: Any, *, end: float, dead: Any = lambda: {}) -> bool:
     """Call ``serial_bridge/arm`` (SetBool true) until it succeeds or ``end``; True when armed."""
     from std_srvs.srv import SetBool
@@ -83,13 +107,9 @@ def _arm_bridge(node: Any, executor: Any, *, end: float, dead: Any = lambda: {})
     client = node.create_client(SetBool, 'serial_bridge/arm')
     try:
         while time.monotonic() < end and not dead():
-            if not client.service_is_ready():
-                executor.spin_once(timeout_sec=0.02)
-                continue
-            future = client.call_async(SetBool.Request(data=True))
-            while not future.done() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.02)
-            if future.done() and future.result().success:
+            result = _call_idempotent(executor, client, SetBool.Request(data=True), end=end,
+                                      dead=dead)
+            if result is not None and result.success:
                 return True
             pause = time.monotonic() + 0.1
             while time.monotonic() < pause:
@@ -172,12 +192,8 @@ def _reset_then_release(board: SimBoard, node: Any, executor: Any, names: list[s
     clients = [node.create_client(Trigger, f'{name}/reset') for name in names]
     try:
         for name, client in zip(names, clients, strict=True):
-            while not client.service_is_ready() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.02)
-            future = client.call_async(Trigger.Request())
-            while not future.done() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.02)
-            if not future.done() or not future.result().success:
+            result = _call_idempotent(executor, client, Trigger.Request(), end=end, dead=dead)
+            if result is None or not result.success:
                 msg = f'{name}/reset before the release failed or timed out'
                 raise HilError(msg)
     finally:
