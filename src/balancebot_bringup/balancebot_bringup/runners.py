@@ -282,12 +282,15 @@ class MultiProcessRunner:
         return {name: p.returncode for name, p in self.procs.items() if p.poll() is not None}
 
     def rt_prefix(self) -> list[str]:
-        """``chrt -f <rt_priority>`` (node process and its DDS threads on SCHED_FIFO), or [].
+        """``chrt -f -R <rt_priority>`` (the node's main thread on SCHED_FIFO), or [].
 
-        SCHED_FIFO is what a robot's control processes run at. The kernel's RT throttling
-        (``sched_rt_runtime_us``, 95 % here) keeps the machine responsive; a node fails to start
-        (a dead node, its log says why) when the scheduler refuses (no CAP_SYS_NICE or
-        RLIMIT_RTPRIO).
+        SCHED_FIFO is what a robot's control processes run at. ``-R`` (SCHED_RESET_ON_FORK):
+        every thread and process the node creates (Fast DDS's, OpenBLAS's, the bridge's link
+        process) runs on normal scheduling. Without it a Fast DDS ``dds.asyn`` thread of
+        wheel_dflc and of fusion busy-looped at FIFO after a fusion SIGSTOP/SIGCONT and held
+        both cores for 20 min (fault bench, 2026-12-18), as OpenBLAS threads had before. The
+        callbacks run on the main thread (EventsExecutor). A node fails to start (a dead node,
+        its log says why) when the scheduler refuses (no CAP_SYS_NICE or RLIMIT_RTPRIO).
         """
         if self.rt_priority is None:
             return []
@@ -295,7 +298,7 @@ class MultiProcessRunner:
         if chrt is None:
             msg = 'rt_priority needs chrt (util-linux) on PATH'
             raise RunnerError(msg)
-        return [chrt, '-f', str(self.rt_priority)]
+        return [chrt, '-f', '-R', str(self.rt_priority)]
 
     @staticmethod
     def death_prefix() -> list[str]:

@@ -217,6 +217,30 @@ def test_tuner_graph_config_rejects_graphs_the_tuner_cannot_drive(config, match)
         tuner_graph_config(config)
 
 
+def test_rt_priority_puts_only_the_main_thread_of_a_node_on_sched_fifo(tmp_path):
+    """The runner's prefix: the process on SCHED_FIFO, the threads it starts (DDS, BLAS) not."""
+    import os
+    import subprocess
+    import sys
+
+    from balancebot_bringup.runners import MultiProcessRunner
+
+    specs = build_graph(GraphConfig(controller='lqr', mode='realtime'))
+    prefix = MultiProcessRunner(specs, log_dir=tmp_path, rt_priority=5).rt_prefix()
+    probe = ('import os, threading\n'
+             'seen = []\n'
+             't = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))\n'
+             't.start(); t.join()\n'
+             'print(os.sched_getscheduler(0) & 0xFF, seen[0])\n')
+    run = subprocess.run([*prefix, sys.executable, '-c', probe], capture_output=True, text=True,
+                         timeout=60, check=False)
+    if run.returncode != 0 and 'chrt' in run.stderr:   # no CAP_SYS_NICE (CI=true: a failure)
+        pytest.skip(f'chrt refused SCHED_FIFO here: {run.stderr.strip()}')
+    main, thread = (int(v) for v in run.stdout.split())
+    assert main == os.SCHED_FIFO
+    assert thread == os.SCHED_OTHER
+
+
 def test_rt_priority_runs_node_processes_under_chrt_and_only_in_realtime(tmp_path):
     import shutil
 
@@ -225,7 +249,7 @@ def test_rt_priority_runs_node_processes_under_chrt_and_only_in_realtime(tmp_pat
     specs = build_graph(GraphConfig(controller='lqr', mode='realtime'))
     fifo = MultiProcessRunner(specs, log_dir=tmp_path, rt_priority=20)
     if shutil.which('chrt') is not None:
-        assert fifo.command(specs[0])[:3] == [shutil.which('chrt'), '-f', '20']
+        assert fifo.command(specs[0])[:4] == [shutil.which('chrt'), '-f', '-R', '20']
     assert MultiProcessRunner(specs, log_dir=tmp_path).rt_prefix() == []
     for bad in (0, 100):
         with pytest.raises(RunnerError, match=rf'SCHED_FIFO priority 1\.\.99, got {bad}'):
