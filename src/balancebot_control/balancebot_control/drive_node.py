@@ -225,11 +225,16 @@ class DriveNode(NumericParametersMixin, Node):
         self.cmd_received += 1
 
     def cmd_vel_fresh(self) -> bool:
-        """True when a valid cmd_vel arrived within ``cmd_vel_timeout_s`` (node clock)."""
+        """True when a valid cmd_vel arrived within ``cmd_vel_timeout_s`` (node clock).
+
+        A command "from the future" (the clock stepped back: NTP, a restarted /clock) is stale:
+        the robot stands still until the next cmd_vel, it never drives on a frozen age.
+        """
         if self._cmd is None:
             return False
         timeout = float(self.get_parameter('cmd_vel_timeout_s').value)
-        return (self._now_ns() - self._cmd_time_ns) * 1e-9 <= timeout
+        age_s = (self._now_ns() - self._cmd_time_ns) * 1e-9
+        return 0.0 <= age_s <= timeout
 
     def _command(self, t_s: float) -> tuple[float, float]:
         if self.play:
@@ -261,8 +266,9 @@ class DriveNode(NumericParametersMixin, Node):
     # -- per sample -----------------------------------------------------------------------------
 
     def restart(self) -> None:
-        """Stand still at the scenario's x_ref_m, zero yaw integral, no sample seen."""
+        """Stand still at the scenario's x_ref_m, zero yaw integral, no sample and no cmd_vel."""
         self.shaper.reset(float(self._scenario.x_ref_m))
+        self._cmd = None                    # a new episode drives on a new cmd_vel only
         self.yaw.reset()
         self._last_key = None
         self._last_t = None

@@ -179,6 +179,30 @@ def test_stale_cmd_vel_stands_still_and_invalid_ones_are_dropped_and_counted(ros
     assert _spin_until(ex, lambda: rig.node.diagnostics.published >= 1, 5.0)  # the 1 s timer
 
 
+def test_a_cmd_vel_from_the_future_is_stale_after_a_clock_step_back(ros):
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe, cmd_vel_timeout_s=0.5)
+    rig.command(0.3, 0.0)
+    assert rig.node.cmd_vel_fresh()
+    now_ns = rig.node._now_ns
+    rig.node._now_ns = lambda: now_ns() - 10_000_000_000   # the node clock stepped back 10 s
+    assert not rig.node.cmd_vel_fresh()                     # stale: stand still
+    ref, _ = rig.sample(_joints(0))
+    assert rig.node.command == (0.0, 0.0) and drive_reference(ref).x_dot_mps == 0.0
+    rig.command(0.3, 0.0)                                   # a new command drives again
+    assert rig.node.cmd_vel_fresh()
+
+
+def test_an_episode_restart_forgets_the_last_cmd_vel(ros):
+    ctx, ex, probe = ros
+    rig = Rig(ctx, ex, probe, cmd_vel_timeout_s=5.0)
+    rig.command(0.3, 0.0)
+    rig.sample(_joints(5 * 10 * MS))
+    assert rig.node.command == (0.3, 0.0)
+    rig.sample(_joints(0))                                  # an older stamp: a new episode
+    assert rig.node.command == (0.0, 0.0) and not rig.node.cmd_vel_fresh()
+
+
 def test_repeated_stamp_is_answered_again_and_an_older_one_restarts(ros):
     ctx, ex, probe = ros
     rig = Rig(ctx, ex, probe, scenario='case1')
