@@ -7,7 +7,7 @@ STAMP_VENV := $(VENV)/.installed
 STAMP_BUILD := install/.built
 # Files whose change needs a colcon rebuild (entry points, data files); Python sources are symlinked.
 BUILD_INPUTS := $(wildcard src/*/setup.py src/*/setup.cfg src/*/package.xml src/*/config/*.yaml \
-                 src/*/launch/*.launch.py src/*/*/scenarios/*.yaml)
+                 src/*/launch/*.launch.py src/*/web/*.html src/*/*/scenarios/*.yaml)
 ENV := source tools/ros_env.sh &&
 
 CONTROLLER ?= mjaya-dflc

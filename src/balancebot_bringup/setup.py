@@ -22,6 +22,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
+        ('share/' + PACKAGE + '/web', glob('web/*.html')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

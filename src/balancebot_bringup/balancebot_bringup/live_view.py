@@ -22,7 +22,9 @@ No rclpy here (``live_view_node.py`` is the thin ROS adapter). A :class:`LiveVie
   each ``odom`` pose and ``base_link -> link`` for every URDF joint (wheels at their
   ``joint_states`` angles), so Foxglove's 3D panel can place the URDF model without tf2;
 * publishes ``/live_view/state`` (JSON): tilt and tilt rate in degrees, x and speed from
-  ``odom``, the total wheel torque from ``wheel_torque_cmd``, for the plots of the layout.
+  ``odom``, the total wheel torque from ``wheel_torque_cmd``, for the plots of the layout and
+  for ``share/balancebot_bringup/web/live_plot.html``, a browser page that plots it without the
+  Foxglove app (:func:`live_plot_url`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import json
 import math
 import threading
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 #: Topics forwarded by default (relative names resolve in the node's namespace).
@@ -66,6 +69,31 @@ STATE_SCHEMA = {
 
 class LiveViewError(RuntimeError):
     """The server cannot start or a topic cannot be served (the message says why)."""
+
+
+LIVE_PLOT_PAGE = 'live_plot.html'
+
+
+def live_plot_path() -> Path:
+    """The browser page plotting ``/live_view/state`` (installed share, else the source tree)."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            page = Path(get_package_share_directory('balancebot_bringup')) / 'web' / LIVE_PLOT_PAGE
+            if page.is_file():
+                return page
+        except PackageNotFoundError:
+            pass
+    except ImportError:
+        pass
+    return Path(__file__).resolve().parents[1] / 'web' / LIVE_PLOT_PAGE
+
+
+def live_plot_url(host: str, port: int) -> str:
+    """``file://`` address of the live plot page connected to ``ws://host:port``."""
+    from urllib.parse import quote
+
+    return f'{live_plot_path().as_uri()}?ws={quote(f"ws://{host}:{int(port)}", safe="")}'
 
 
 def ros2msg_schema(typename: str) -> tuple[str, bytes]:

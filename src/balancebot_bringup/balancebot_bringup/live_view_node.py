@@ -42,6 +42,7 @@ from balancebot_bringup.live_view import (
     LATCHED_TOPICS,
     LiveView,
     LiveViewError,
+    live_plot_url,
 )
 
 DEG = 57.29577951308232
@@ -113,7 +114,8 @@ class LiveViewNode(Node):
         self._derived_timer = self.create_timer(
             1.0 / float(self.get_parameter('derived_rate_hz').value), self._on_derived)
         self.get_logger().info(f'live view on ws://{host}:{self.view.port} (Foxglove: Open '
-                               'connection -> Foxglove WebSocket)')
+                               'connection -> Foxglove WebSocket; in a browser: '
+                               f'{live_plot_url(host, self.view.port)})')
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
