@@ -19,8 +19,14 @@ Neither side ever blocks on the other: both write with ``MSG_DONTWAIT`` into soc
 dropped (``ipc_dropped_to_node`` / ``ipc_dropped_to_link``). While the node is stalled the child
 keeps reading the port (no pty/UART overflow, no stale-link timeout), so frames arrive late but
 none is lost, and commands are delayed but the board keeps hearing a live link; the board's
-hold mode covers the missing commands. If the node process dies the child sees EOF, sends ARM 0
-(motors off) and exits.
+hold mode covers the missing commands. If the node process dies the child sees EOF, sends PWM 0
+and ARM 0 (motors off) and exits.
+
+Shutdown belongs to the node: the child runs in its own session (``start_new_session``) and
+ignores SIGINT, so a Ctrl-C in the terminal reaches only the node, whose ``destroy_node`` still
+finds a live link for its PWM 0 / ARM 0. SIGTERM ends the child like a quit message. Whatever
+ends the child (quit, EOF, SIGTERM, an exception), it sends PWM 0 and ARM 0 on the open port
+before closing it.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import socket
 import struct
 import subprocess
@@ -103,7 +110,8 @@ class LinkProcess:
         env = dict(os.environ, PYTHONUNBUFFERED='1')
         self._proc = subprocess.Popen(
             [sys.executable, '-m', 'balancebot_bridge.link_process', str(child.fileno()),
-             *self._args], pass_fds=(child.fileno(),), env=env, stdin=subprocess.DEVNULL)
+             *self._args], pass_fds=(child.fileno(),), env=env, stdin=subprocess.DEVNULL,
+            start_new_session=True)   # a terminal Ctrl-C goes to the node only
         child.close()
         self.child_pid = self._proc.pid
         self._sock = parent
@@ -201,6 +209,10 @@ class LinkProcess:
 
 
 # ------------------------------------------------------------------------------------ child
+def _raise_exit(signum: int, _frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
 def child_main(argv: list[str] | None = None) -> int:
     """The child: a SerialLink whose frames and events go to the node over the socket."""
     ap = argparse.ArgumentParser(prog='balancebot_bridge.link_process')
@@ -213,14 +225,21 @@ def child_main(argv: list[str] | None = None) -> int:
     ap.add_argument('pulse_dtr', type=int)
     ap.add_argument('heartbeat_period_s', type=float)
     a = ap.parse_args(argv)
+    # The node owns shutdown (module docstring): SIGINT is ignored, SIGTERM unwinds to the
+    # ``finally`` below (motors off) instead of killing the process on the spot.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _raise_exit)
     sock = socket.socket(fileno=a.fd)
     dropped = [0]
+    last_sensor_seq = [0]
 
     def up(data: bytes) -> None:
         if not _nb_send(sock, data):
             dropped[0] += 1
 
     def on_frame(frame: p.Frame, t_rx: float) -> None:
+        if isinstance(frame.payload, p.SensorFrame):
+            last_sensor_seq[0] = frame.seq
         up(b'F' + _T.pack(t_rx) + p.pack_raw(frame.payload, frame.seq))
 
     link = SerialLink(a.port, a.baud, on_frame, on_connect=lambda: up(b'C'),
@@ -240,7 +259,6 @@ def child_main(argv: list[str] | None = None) -> int:
     threading.Thread(target=report, name='link_stats', daemon=True).start()
     link.start()
     sock.settimeout(0.5)
-    msg = b'start'
     try:
         while True:
             try:
@@ -258,8 +276,11 @@ def child_main(argv: list[str] | None = None) -> int:
             elif msg[:1] == b'F':
                 link.flush()
     finally:
-        if not msg:   # the node is gone without saying so: motors off
+        # Motors off whatever the reason (quit, node gone, SIGTERM, an exception): the node's
+        # own stop frames, when it sent any, are already written; these repeat them.
+        with contextlib.suppress(Exception):
             for _ in range(2):
+                link.send(p.PwmFrame(0, 0, last_sensor_seq[0]))
                 link.send(p.ArmFrame(0))
             link.flush()
         stop.set()

@@ -8,6 +8,8 @@ cut (unplug and silence) with reconnect, which comes back disarmed and is re-arm
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -368,7 +370,8 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     assert board.configured
 
 
-def test_shutdown_sends_stop(env: Env) -> None:
+def _driving_bridge(env: Env) -> tuple[SimBoard, SerialBridgeNode]:
+    """A held board, armed, driven at PWM < 0; the bridge is NOT destroyed by the fixture."""
     board = start_board(env, release_after=10**9)
     bridge = SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(board))
     env.executor.add_node(bridge)
@@ -379,6 +382,11 @@ def test_shutdown_sends_stop(env: Env) -> None:
     msg.wrench.torque.y = -0.8
     cmd.publish(msg)
     assert env.spin_until(lambda: board.pwm[0] < 0, 5.0)
+    return board, bridge
+
+
+def test_shutdown_sends_stop(env: Env) -> None:
+    board, bridge = _driving_bridge(env)
     env.executor.remove_node(bridge)
     bridge.destroy_node()
     deadline = time.monotonic() + 2.0
@@ -386,6 +394,31 @@ def test_shutdown_sends_stop(env: Env) -> None:
         time.sleep(0.01)
     assert board.pwm == (0, 0) or not board.armed
     assert not board.armed and board.applied_pwm == (0, 0)
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_signal_to_the_link_process_still_stops_the_board(env: Env, sig: str) -> None:
+    """A signal to the link child: the board is disarmed anyway, well within its hold timeout.
+
+    A terminal Ctrl-C reaches the child too (SIGINT): it must leave the link to the node, whose
+    shutdown then still disarms the board; SIGTERM ends the child, which disarms first.
+    """
+    board, bridge = _driving_bridge(env)
+    pid = bridge.link_statistics()['link_process_pid']
+    assert pid > 0
+    os.kill(pid, getattr(signal, sig))
+    if sig == 'SIGINT':
+        time.sleep(0.3)   # the child has handled the signal; then the node shuts down
+        env.executor.remove_node(bridge)
+        bridge.destroy_node()
+    # Well within hold_timeout_s (1.5 s): the board got ARM 0 (counted), not its hold timeout.
+    deadline = time.monotonic() + 1.0
+    while board.armed and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not board.armed and board.stats.disarms == 1 and board.applied_pwm == (0, 0)
+    if sig == 'SIGTERM':
+        env.executor.remove_node(bridge)
+        bridge.destroy_node()
 
 
 def test_bad_parameters_are_rejected(env: Env) -> None:
