@@ -406,11 +406,13 @@ class SerialBridgeNode(NumericParametersMixin, Node):
 
     # -------------------------------------------------------------------------- arming
     def arm(self, on: bool) -> tuple[bool, str]:
-        """Arm (wait up to 0.5 s for the board's ARMED bit) or disarm; (success, message)."""
+        """Arm (wait up to 0.5 s for the board's ARMED bit) or disarm; (success, message).
+
+        An arm that is not confirmed within 0.5 s is withdrawn (ARM 0): the caller was told it
+        failed, so the board must not arm later on a repeated ARM 1; the caller retries.
+        """
         if not on:
-            self._arm_wanted = False
-            for _ in range(2):
-                self._link.send(p.ArmFrame(0))
+            self._disarm()
             return True, 'disarm sent'
         if not (self._link.connected.is_set() and self._configured and self._hold_acked):
             return False, 'board not connected and configured yet'
@@ -419,7 +421,13 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         if self._board_armed.wait(0.5):
             self.get_logger().info('board armed')
             return True, 'armed'
-        return False, 'the board did not report ARMED within 0.5 s (retrying)'
+        self._disarm()
+        return False, 'the board did not report ARMED within 0.5 s: disarmed again (retry ~/arm)'
+
+    def _disarm(self) -> None:
+        self._arm_wanted = False
+        for _ in range(2):
+            self._link.send(p.ArmFrame(0))
 
     def estop(self, source: str) -> None:
         """Disarm at once (motors off on the board); stays disarmed until ~/arm."""

@@ -293,6 +293,31 @@ def test_estop_topic_and_service_disarm(env: Env) -> None:
     assert board.stats.disarms == 2 and board.stats.arms == 2
 
 
+def test_a_failed_arm_does_not_arm_later(env: Env) -> None:
+    """ARMED not seen within 0.5 s: ~/arm reports failure and the board stays disarmed."""
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board)))
+    probe = env.add(Node('probe', context=env.context))
+    assert env.spin_until(lambda: bridge.link_statistics()['hold_configured'] == 1, 10.0)
+    send, lost = bridge._link.send, []
+
+    def lose_first_arm(payload: p.Payload) -> int | None:
+        if isinstance(payload, p.ArmFrame) and payload.arm and not lost:
+            lost.append(payload)   # the ARM 1 is lost on the wire
+            return 0
+        return send(payload)
+
+    bridge._link.send = lose_first_arm
+    ok, message = bridge.arm(True)
+    assert not ok and lost, message
+    env.spin_for(1.0)   # ten heartbeat periods: a pending ARM 1 would be repeated by now
+    assert not board.armed and board.stats.arms == 0
+    assert bridge.link_statistics()['arm_requested'] == 0
+    arm(env, probe, bridge)   # the operator's retry arms
+    assert board.armed and board.stats.arms == 1
+
+
 def _lqr_graph(env: Env, board: SimBoard, **bridge_extra: Any) -> SerialBridgeNode:
     """imu_filter + classical LQR of balancebot_bringup's graph, in this executor."""
     graph = pytest.importorskip('balancebot_bringup.graph')
