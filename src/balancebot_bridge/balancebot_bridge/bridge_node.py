@@ -207,7 +207,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._last_diag_s = time.monotonic()
         self._frame_rate_hz = 0.0
         self._last_cmd_wall: float | None = None
-        self._last_cmd_stamp = -1
+        self._last_cmd_stamp = -1      # newest command stamp sent (ns); -1: none since a restart
+        self._last_sample_stamp = -1   # newest sample stamp published (ns)
+        self._old_stamp_commands = 0
         self._stale = True
         self._commands = 0
         self._unmatched_commands = 0
@@ -402,6 +404,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             self._hold_acked = False
             self._arm_wanted = False   # a reconnect comes back disarmed
             self._board_armed.clear()
+            self._restart_stamps()
         self.get_logger().warning(f'board link lost ({reason}); reconnecting (disarmed)')
 
     # -------------------------------------------------------------------------- arming
@@ -520,10 +523,20 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             self._board_clock.reset()
             self._seq.reset()
             self._prev_enc = None
+            self._restart_stamps()
         self.get_logger().info(f'board HELLO: firmware 0x{msg.firmware_version:04x}, reset '
                                f'cause 0x{msg.reset_cause:02x}; sending CONFIG')
         if self._link.connected.is_set():
             self._send_config()
+
+    def _restart_stamps(self) -> None:
+        """Forget the newest command and sample stamps: the sample stamps restart.
+
+        A board reboot, a reconnect or a backward step of the board time: commands answering
+        the new samples must not be dropped as older than the last one sent.
+        """
+        self._last_cmd_stamp = -1
+        self._last_sample_stamp = -1
 
     def _on_sensor(self, seq: int, msg: p.SensorFrame, t_rx: float) -> None:
         board_s = self._board_clock.board_s(msg.t_us)
@@ -563,6 +576,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._sensor_frames += 1
         self._frames_in_period += 1
         with self._lock:
+            if stamp_ns < self._last_sample_stamp:
+                self._restart_stamps()   # the board time went back (reboot without HELLO)
+            self._last_sample_stamp = stamp_ns
             self._samples[stamp_ns] = (seq, t_rx)
             while len(self._samples) > 200:
                 self._samples.popitem(last=False)
@@ -601,7 +617,10 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             return
         stamp = _stamp_ns(msg.header)
         if stamp < self._last_cmd_stamp:
-            return  # older than a command already sent
+            self._old_stamp_commands += 1
+            self.get_logger().warning(
+                'wheel_torque_cmd older than one already sent ignored', throttle_duration_sec=1.0)
+            return
         if not self._arm_wanted:
             self._commands_disarmed += 1   # the board would ignore it anyway
             return
@@ -683,6 +702,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             'last_pwm_right': int(self._last_pwm[1]),
             'unmatched_commands': self._unmatched_commands,
             'non_finite_commands': self._rejected_commands,
+            'old_stamp_commands': self._old_stamp_commands,
             'stale_command_stops': self._stale_stops,
             'stale_command_events': self._stale_events,
             'arm_requested': int(self._arm_wanted),

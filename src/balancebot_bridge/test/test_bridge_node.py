@@ -318,6 +318,58 @@ def test_a_failed_arm_does_not_arm_later(env: Env) -> None:
     assert board.armed and board.stats.arms == 1
 
 
+@pytest.mark.parametrize('how', ['rewind', 'reboot'])
+def test_commands_pass_after_the_board_clock_restarts(env: Env, how: str) -> None:
+    """stamp_source board: commands still reach the board after its time restarts near 0.
+
+    A reboot (HELLO), or a bare rewind of the sample stamps. A command older than one already
+    sent is dropped and counted (old_stamp_commands).
+    """
+    board = start_board(env, release_after=10**9)
+    # A reconnect also restarts the stamps: link timeout 2 s, none spurious on a loaded host.
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, stamp_source='board', link_timeout_s=2.0)))
+    probe, imus, cmd = command_probe(env)
+    arm(env, probe, bridge)
+    env.spin_for(2.0)   # board time >= 2 s: the restarted stamps are all older
+
+    def command(header: Any) -> int:
+        """Publish a command answering ``header``; the board's PWM frame count before."""
+        msg = WrenchStamped()
+        msg.header = header
+        msg.wrench.torque.y = 0.3
+        before = board.stats.pwm_frames
+        cmd.publish(msg)
+        return before
+
+    before = command(imus[-1].header)
+    assert env.spin_until(lambda: board.stats.pwm_frames > before, 5.0)
+    old = imus[-5].header
+    before = command(old)
+    assert env.spin_until(lambda: bridge.link_statistics()['old_stamp_commands'] == 1, 5.0), (
+        bridge.link_statistics())
+    assert board.stats.pwm_frames == before
+    n = len(imus)
+    with board._lock:
+        board.hold_ticks = 0   # the board clock restarts near 0
+        if how == 'reboot':    # ... with a reboot: disarmed, unconfigured, HELLO
+            board._disarm()
+            board.configured = False
+    if how == 'reboot':
+        assert env.spin_until(lambda: bridge.link_statistics()['board_resets'] == 1, 5.0)
+        arm(env, probe, bridge)
+    assert env.spin_until(lambda: len(imus) > n + 5, 5.0)
+    header = imus[-1].header
+    assert _stamp_s(header) < _stamp_s(old)
+    before = command(header)
+    assert env.spin_until(lambda: board.stats.pwm_frames > before, 5.0)
+    assert bridge.link_statistics()['old_stamp_commands'] == 1
+
+
+def _stamp_s(header: Any) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
 def _lqr_graph(env: Env, board: SimBoard, **bridge_extra: Any) -> SerialBridgeNode:
     """imu_filter + classical LQR of balancebot_bringup's graph, in this executor."""
     graph = pytest.importorskip('balancebot_bringup.graph')
