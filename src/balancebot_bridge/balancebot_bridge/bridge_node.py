@@ -86,6 +86,14 @@ def _pct(values: deque[float], q: float) -> float:
     return float(np.percentile(np.fromiter(values, float), q)) if values else math.nan
 
 
+def ack_name(result: int) -> str:
+    """Name of an ACK result code; a code this host does not know (newer firmware) by number."""
+    try:
+        return p.AckResult(result).name
+    except ValueError:
+        return f'unknown result code {result}'
+
+
 def axis_map_matrix(axis_map: list[int]) -> np.ndarray:
     """Signed 1-based chip-axis indices for body x, y, z -> 3x3 matrix (body = M @ chip)."""
     if len(axis_map) != 3 or sorted(abs(int(a)) for a in axis_map) != [1, 2, 3]:
@@ -484,7 +492,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
                 self._send_hold()
             else:
                 self.get_logger().error(
-                    f'board rejected the configuration: {p.AckResult(msg.result).name} '
+                    f'board rejected the configuration: {ack_name(msg.result)} '
                     f'(applied {msg.config})', throttle_duration_sec=5.0)
         elif isinstance(msg, p.HoldAckFrame):
             if msg.result == p.AckResult.OK and msg.config == self._hold:
@@ -497,7 +505,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
                         self._link.send(p.ArmFrame(1))
             else:
                 self.get_logger().error(
-                    f'board rejected the hold configuration: {p.AckResult(msg.result).name}',
+                    f'board rejected the hold configuration: {ack_name(msg.result)}',
                     throttle_duration_sec=5.0)
         elif isinstance(msg, p.FaultFrame):
             self._fault_events += 1
@@ -731,6 +739,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             # (and, as rclpy keeps the GIL there, the whole process) for ~0.3 s while a new
             # subscriber is matched: release the robot only once these are complete.
             'board_host_silent_events': self._host_silent_events,
+            'frame_handler_errors': getattr(self._link, 'frame_handler_errors', 0),
             'link_process_pid': getattr(self._link, 'child_pid', None) or 0,
             'ipc_dropped_to_link': getattr(self._link, 'ipc_dropped_to_link', 0),
             'ipc_dropped_to_node': getattr(self._link, 'ipc_dropped_to_node', 0),

@@ -8,12 +8,15 @@ them to ``on_frame(frame, t_rx_monotonic_s)``; with ``heartbeat_period_s`` > 0 t
 sends a HEARTBEAT (token = CLOCK_MONOTONIC us) at that period while connected, so the board hears a
 live host whenever the link itself runs. Any read/write error (unplug), or no byte for
 ``link_timeout_s`` (a cut wire), closes the port; it is reopened every ``reconnect_period_s``.
-Statistics live in :class:`LinkStats`; the decoder counters in :attr:`SerialLink.decoder`.
+Statistics live in :class:`LinkStats`; the decoder counters in :attr:`SerialLink.decoder`. An
+exception raised by ``on_frame`` is counted (``frame_handler_errors``), logged at most once a
+second and the frame skipped: the thread keeps reading (:class:`FrameHandlerGuard`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -40,6 +43,33 @@ class LinkStats:
     bytes_tx: int = 0
     tx_dropped: int = 0  # frames not sent because the port was closed or the write failed
     heartbeats_tx: int = 0
+
+
+class FrameHandlerGuard:
+    """Call ``on_frame`` for a reader thread that must survive a bug in it.
+
+    An exception is counted in :attr:`errors` and logged (at most once per ``log_period_s``);
+    the frame is skipped and the reader keeps reading.
+    """
+
+    def __init__(self, log: Callable[[str], None], log_period_s: float = 1.0) -> None:
+        self.errors = 0
+        self._log = log
+        self._log_period_s = log_period_s
+        self._next_log = -math.inf
+
+    def __call__(self, on_frame: Callable[[p.Frame, float], None], frame: p.Frame,
+                 t_rx: float) -> None:
+        """``on_frame(frame, t_rx)``; never raises an ``Exception``."""
+        try:
+            on_frame(frame, t_rx)
+        except Exception as exc:   # any bug in the handler: the link must keep reading
+            self.errors += 1
+            now = time.monotonic()
+            if now >= self._next_log:
+                self._next_log = now + self._log_period_s
+                self._log(f'frame handler failed on {type(frame.payload).__name__} '
+                          f'({self.errors} so far), frame skipped: {type(exc).__name__}: {exc}')
 
 
 def check_link_settings(baud: int, reset_wait_s: float, reconnect_period_s: float,
@@ -89,6 +119,12 @@ class SerialLink:
         self._stop = threading.Event()
         self._hello = threading.Event()
         self._thread: threading.Thread | None = None
+        self._guard = FrameHandlerGuard(self.log)
+
+    @property
+    def frame_handler_errors(self) -> int:
+        """Exceptions raised by ``on_frame`` so far (each frame skipped, reading went on)."""
+        return self._guard.errors
 
     # ------------------------------------------------------------------------------ api
     def start(self) -> None:
@@ -188,7 +224,7 @@ class SerialLink:
                 self._hello.set()
             if wait_hello and not isinstance(frame.payload, p.HelloFrame):
                 continue  # leftovers from before the reset
-            self.on_frame(frame, t_rx)
+            self._guard(self.on_frame, frame, t_rx)
 
     def _run(self) -> None:
         while not self._stop.is_set():

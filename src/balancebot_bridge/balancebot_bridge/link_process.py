@@ -46,7 +46,7 @@ from dataclasses import asdict, fields
 from typing import Any
 
 from balancebot_bridge import protocol as p
-from balancebot_bridge.link import LinkStats, SerialLink, check_link_settings
+from balancebot_bridge.link import FrameHandlerGuard, LinkStats, SerialLink, check_link_settings
 
 IPC_BUFFER_BYTES = 1 << 19
 STATS_PERIOD_S = 0.1
@@ -100,6 +100,13 @@ class LinkProcess:
         self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self._guard = FrameHandlerGuard(self.log)
+        self._child_handler_errors = 0
+
+    @property
+    def frame_handler_errors(self) -> int:
+        """Exceptions raised by ``on_frame`` (here and in the child); reading went on."""
+        return self._guard.errors + self._child_handler_errors
 
     def start(self) -> None:
         """Start the child process and the thread that hands its frames to ``on_frame``."""
@@ -181,7 +188,7 @@ class LinkProcess:
                     frame = p.parse_raw(body[_T.size:])
                 except p.ProtocolError:
                     continue   # checked by the child already: cannot happen
-                self.on_frame(frame, t_rx)
+                self._guard(self.on_frame, frame, t_rx)
             elif kind == b'S':
                 data = json.loads(body)
                 for f in fields(LinkStats):
@@ -191,6 +198,7 @@ class LinkProcess:
                 for f in fields(p.DecoderStats):
                     setattr(self.decoder.stats, f.name, data['decoder'][f.name])
                 self.ipc_dropped_to_node = data['ipc_dropped']
+                self._child_handler_errors = data['handler_errors']
             elif kind == b'C':
                 self.connected.set()
                 if self.on_connect is not None:
@@ -254,7 +262,8 @@ def child_main(argv: list[str] | None = None) -> int:
         while not stop.wait(STATS_PERIOD_S):
             up(b'S' + json.dumps({'link': asdict(link.stats),
                                   'decoder': asdict(link.decoder.stats),
-                                  'ipc_dropped': dropped[0]}).encode())
+                                  'ipc_dropped': dropped[0],
+                                  'handler_errors': link.frame_handler_errors}).encode())
 
     threading.Thread(target=report, name='link_stats', daemon=True).start()
     link.start()

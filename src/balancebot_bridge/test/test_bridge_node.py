@@ -366,6 +366,47 @@ def test_commands_pass_after_the_board_clock_restarts(env: Env, how: str) -> Non
     assert bridge.link_statistics()['old_stamp_commands'] == 1
 
 
+def _streams(env: Env, bridge: SerialBridgeNode, frames: int = 20) -> bool:
+    """True when ``frames`` more SENSOR frames reach the bridge within 5 s."""
+    n = bridge.link_statistics()['sensor_frames']
+    return env.spin_until(lambda: bridge.link_statistics()['sensor_frames'] >= n + frames, 5.0)
+
+
+def test_unknown_ack_result_codes_do_not_stop_the_link(env: Env) -> None:
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board)))
+    assert env.spin_until(lambda: bridge.link_statistics()['hold_configured'] == 1, 10.0)
+    with board._lock:   # result codes no AckResult knows (a newer firmware)
+        board._send(p.ConfigAckFrame(0, 200, board.config))
+        board._send(p.HoldAckFrame(0, 201, board.hold_config))
+    assert _streams(env, bridge)
+    stats = bridge.link_statistics()
+    assert stats['connected'] == 1 and stats['frame_handler_errors'] == 0
+
+
+@pytest.mark.parametrize('link_process', [True, False], ids=['link_process', 'link_thread'])
+def test_a_failing_frame_handler_is_counted_and_the_link_keeps_reading(
+        env: Env, link_process: bool) -> None:
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, link_process=link_process)))
+    assert _streams(env, bridge)
+    handler, failed = bridge._link.on_frame, []
+
+    def fail_once(frame: p.Frame, t_rx: float) -> None:
+        if not failed:
+            failed.append(frame)
+            raise RuntimeError('handler bug')
+        handler(frame, t_rx)
+
+    bridge._link.on_frame = fail_once
+    assert env.spin_until(lambda: bool(failed), 5.0)
+    assert _streams(env, bridge)
+    stats = bridge.link_statistics()
+    assert stats['connected'] == 1 and stats['frame_handler_errors'] == 1
+
+
 def _stamp_s(header: Any) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
 
