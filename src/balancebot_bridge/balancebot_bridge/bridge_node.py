@@ -425,9 +425,12 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         if not on:
             self._disarm()
             return True, 'disarm sent'
-        if not (self._link.connected.is_set() and self._configured and self._hold_acked):
+        with self._lock:   # decided against _on_disconnect / _on_hello, which clear it
+            ready = self._link.connected.is_set() and self._configured and self._hold_acked
+            if ready:
+                self._arm_wanted = True
+        if not ready:
             return False, 'board not connected and configured yet'
-        self._arm_wanted = True
         self._link.send(p.ArmFrame(1))
         if self._board_armed.wait(0.5):
             self.get_logger().info('board armed')
@@ -436,7 +439,8 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         return False, 'the board did not report ARMED within 0.5 s: disarmed again (retry ~/arm)'
 
     def _disarm(self) -> None:
-        self._arm_wanted = False
+        with self._lock:
+            self._arm_wanted = False
         for _ in range(2):
             self._link.send(p.ArmFrame(0))
 
@@ -496,12 +500,14 @@ class SerialBridgeNode(NumericParametersMixin, Node):
                     f'(applied {msg.config})', throttle_duration_sec=5.0)
         elif isinstance(msg, p.HoldAckFrame):
             if msg.result == p.AckResult.OK and msg.config == self._hold:
-                first = not self._hold_acked
-                self._hold_acked = True
+                with self._lock:
+                    first = not self._hold_acked
+                    self._hold_acked = True
+                    if first and self._auto_arm:
+                        self._arm_wanted = True
                 if first:
                     self.get_logger().info(f'board hold mode configured: {msg.config}')
                     if self._auto_arm:
-                        self._arm_wanted = True
                         self._link.send(p.ArmFrame(1))
             else:
                 self.get_logger().error(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -409,6 +410,24 @@ def test_a_failing_frame_handler_is_counted_and_the_link_keeps_reading(
 
 def _stamp_s(header: Any) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def test_arm_racing_a_disconnect_does_not_arm(env: Env) -> None:
+    """~/arm while the link drops: arm() decides under the bridge lock, after the disconnect."""
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board)))
+    assert env.spin_until(lambda: bridge.link_statistics()['hold_configured'] == 1, 10.0)
+    results: list[tuple[bool, str]] = []
+    caller = threading.Thread(target=lambda: results.append(bridge.arm(True)))
+    with bridge._lock:   # _on_disconnect in its critical section, on the link's thread
+        caller.start()
+        time.sleep(0.2)
+        bridge._configured = bridge._hold_acked = bridge._arm_wanted = False
+        bridge._board_armed.clear()
+    caller.join(timeout=5.0)
+    assert results and not results[0][0], results
+    assert board.stats.arms == 0 and bridge.link_statistics()['arm_requested'] == 0
 
 
 def _lqr_graph(env: Env, board: SimBoard, **bridge_extra: Any) -> SerialBridgeNode:
