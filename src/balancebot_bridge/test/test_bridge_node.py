@@ -496,7 +496,8 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
                           and bridge.link_statistics()['hold_configured'] == 1, 20.0)
     assert not board.armed and bridge.link_statistics()['arm_requested'] == 0
     arm(env, probe, bridge)
-    assert env.spin_until(lambda: board.stats.pwm_frames > pwm_before + 20, 20.0)
+    assert env.spin_until(lambda: board.stats.pwm_frames > pwm_before + 20, 20.0), (
+        bridge.link_statistics(), board.stats)
     stats = bridge.link_statistics()
     print(f'{how}: watchdog off after {1e3 * (t_off - t_last):.1f} ms (limit 100 ms + one '
           f'{1e3 * TS:.0f} ms period), reconnects {stats["connects"] - 1}, '
