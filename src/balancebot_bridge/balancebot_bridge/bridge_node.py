@@ -86,6 +86,14 @@ def _pct(values: deque[float], q: float) -> float:
     return float(np.percentile(np.fromiter(values, float), q)) if values else math.nan
 
 
+def ack_name(result: int) -> str:
+    """Name of an ACK result code; a code this host does not know (newer firmware) by number."""
+    try:
+        return p.AckResult(result).name
+    except ValueError:
+        return f'unknown result code {result}'
+
+
 def axis_map_matrix(axis_map: list[int]) -> np.ndarray:
     """Signed 1-based chip-axis indices for body x, y, z -> 3x3 matrix (body = M @ chip)."""
     if len(axis_map) != 3 or sorted(abs(int(a)) for a in axis_map) != [1, 2, 3]:
@@ -207,7 +215,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._last_diag_s = time.monotonic()
         self._frame_rate_hz = 0.0
         self._last_cmd_wall: float | None = None
-        self._last_cmd_stamp = -1
+        self._last_cmd_stamp = -1      # newest command stamp sent (ns); -1: none since a restart
+        self._last_sample_stamp = -1   # newest sample stamp published (ns)
+        self._old_stamp_commands = 0
         self._stale = True
         self._commands = 0
         self._unmatched_commands = 0
@@ -402,24 +412,37 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             self._hold_acked = False
             self._arm_wanted = False   # a reconnect comes back disarmed
             self._board_armed.clear()
+            self._restart_stamps()
         self.get_logger().warning(f'board link lost ({reason}); reconnecting (disarmed)')
 
     # -------------------------------------------------------------------------- arming
     def arm(self, on: bool) -> tuple[bool, str]:
-        """Arm (wait up to 0.5 s for the board's ARMED bit) or disarm; (success, message)."""
+        """Arm (wait up to 0.5 s for the board's ARMED bit) or disarm; (success, message).
+
+        An arm that is not confirmed within 0.5 s is withdrawn (ARM 0): the caller was told it
+        failed, so the board must not arm later on a repeated ARM 1; the caller retries.
+        """
         if not on:
-            self._arm_wanted = False
-            for _ in range(2):
-                self._link.send(p.ArmFrame(0))
+            self._disarm()
             return True, 'disarm sent'
-        if not (self._link.connected.is_set() and self._configured and self._hold_acked):
+        with self._lock:   # decided against _on_disconnect / _on_hello, which clear it
+            ready = self._link.connected.is_set() and self._configured and self._hold_acked
+            if ready:
+                self._arm_wanted = True
+        if not ready:
             return False, 'board not connected and configured yet'
-        self._arm_wanted = True
         self._link.send(p.ArmFrame(1))
         if self._board_armed.wait(0.5):
             self.get_logger().info('board armed')
             return True, 'armed'
-        return False, 'the board did not report ARMED within 0.5 s (retrying)'
+        self._disarm()
+        return False, 'the board did not report ARMED within 0.5 s: disarmed again (retry ~/arm)'
+
+    def _disarm(self) -> None:
+        with self._lock:
+            self._arm_wanted = False
+        for _ in range(2):
+            self._link.send(p.ArmFrame(0))
 
     def estop(self, source: str) -> None:
         """Disarm at once (motors off on the board); stays disarmed until ~/arm."""
@@ -473,20 +496,22 @@ class SerialBridgeNode(NumericParametersMixin, Node):
                 self._send_hold()
             else:
                 self.get_logger().error(
-                    f'board rejected the configuration: {p.AckResult(msg.result).name} '
+                    f'board rejected the configuration: {ack_name(msg.result)} '
                     f'(applied {msg.config})', throttle_duration_sec=5.0)
         elif isinstance(msg, p.HoldAckFrame):
             if msg.result == p.AckResult.OK and msg.config == self._hold:
-                first = not self._hold_acked
-                self._hold_acked = True
+                with self._lock:
+                    first = not self._hold_acked
+                    self._hold_acked = True
+                    if first and self._auto_arm:
+                        self._arm_wanted = True
                 if first:
                     self.get_logger().info(f'board hold mode configured: {msg.config}')
                     if self._auto_arm:
-                        self._arm_wanted = True
                         self._link.send(p.ArmFrame(1))
             else:
                 self.get_logger().error(
-                    f'board rejected the hold configuration: {p.AckResult(msg.result).name}',
+                    f'board rejected the hold configuration: {ack_name(msg.result)}',
                     throttle_duration_sec=5.0)
         elif isinstance(msg, p.FaultFrame):
             self._fault_events += 1
@@ -512,10 +537,20 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             self._board_clock.reset()
             self._seq.reset()
             self._prev_enc = None
+            self._restart_stamps()
         self.get_logger().info(f'board HELLO: firmware 0x{msg.firmware_version:04x}, reset '
                                f'cause 0x{msg.reset_cause:02x}; sending CONFIG')
         if self._link.connected.is_set():
             self._send_config()
+
+    def _restart_stamps(self) -> None:
+        """Forget the newest command and sample stamps: the sample stamps restart.
+
+        A board reboot, a reconnect or a backward step of the board time: commands answering
+        the new samples must not be dropped as older than the last one sent.
+        """
+        self._last_cmd_stamp = -1
+        self._last_sample_stamp = -1
 
     def _on_sensor(self, seq: int, msg: p.SensorFrame, t_rx: float) -> None:
         board_s = self._board_clock.board_s(msg.t_us)
@@ -555,6 +590,9 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._sensor_frames += 1
         self._frames_in_period += 1
         with self._lock:
+            if stamp_ns < self._last_sample_stamp:
+                self._restart_stamps()   # the board time went back (reboot without HELLO)
+            self._last_sample_stamp = stamp_ns
             self._samples[stamp_ns] = (seq, t_rx)
             while len(self._samples) > 200:
                 self._samples.popitem(last=False)
@@ -593,7 +631,10 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             return
         stamp = _stamp_ns(msg.header)
         if stamp < self._last_cmd_stamp:
-            return  # older than a command already sent
+            self._old_stamp_commands += 1
+            self.get_logger().warning(
+                'wheel_torque_cmd older than one already sent ignored', throttle_duration_sec=1.0)
+            return
         if not self._arm_wanted:
             self._commands_disarmed += 1   # the board would ignore it anyway
             return
@@ -675,6 +716,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             'last_pwm_right': int(self._last_pwm[1]),
             'unmatched_commands': self._unmatched_commands,
             'non_finite_commands': self._rejected_commands,
+            'old_stamp_commands': self._old_stamp_commands,
             'stale_command_stops': self._stale_stops,
             'stale_command_events': self._stale_events,
             'arm_requested': int(self._arm_wanted),
@@ -703,6 +745,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
             # (and, as rclpy keeps the GIL there, the whole process) for ~0.3 s while a new
             # subscriber is matched: release the robot only once these are complete.
             'board_host_silent_events': self._host_silent_events,
+            'frame_handler_errors': getattr(self._link, 'frame_handler_errors', 0),
             'link_process_pid': getattr(self._link, 'child_pid', None) or 0,
             'ipc_dropped_to_link': getattr(self._link, 'ipc_dropped_to_link', 0),
             'ipc_dropped_to_node': getattr(self._link, 'ipc_dropped_to_node', 0),

@@ -8,6 +8,9 @@ cut (unplug and silence) with reconnect, which comes back disarmed and is re-arm
 from __future__ import annotations
 
 import math
+import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -291,6 +294,142 @@ def test_estop_topic_and_service_disarm(env: Env) -> None:
     assert board.stats.disarms == 2 and board.stats.arms == 2
 
 
+def test_a_failed_arm_does_not_arm_later(env: Env) -> None:
+    """ARMED not seen within 0.5 s: ~/arm reports failure and the board stays disarmed."""
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board)))
+    probe = env.add(Node('probe', context=env.context))
+    assert env.spin_until(lambda: bridge.link_statistics()['hold_configured'] == 1, 10.0)
+    send, lost = bridge._link.send, []
+
+    def lose_first_arm(payload: p.Payload) -> int | None:
+        if isinstance(payload, p.ArmFrame) and payload.arm and not lost:
+            lost.append(payload)   # the ARM 1 is lost on the wire
+            return 0
+        return send(payload)
+
+    bridge._link.send = lose_first_arm
+    ok, message = bridge.arm(True)
+    assert not ok and lost, message
+    env.spin_for(1.0)   # ten heartbeat periods: a pending ARM 1 would be repeated by now
+    assert not board.armed and board.stats.arms == 0
+    assert bridge.link_statistics()['arm_requested'] == 0
+    arm(env, probe, bridge)   # the operator's retry arms
+    assert board.armed and board.stats.arms == 1
+
+
+@pytest.mark.parametrize('how', ['rewind', 'reboot'])
+def test_commands_pass_after_the_board_clock_restarts(env: Env, how: str) -> None:
+    """stamp_source board: commands still reach the board after its time restarts near 0.
+
+    A reboot (HELLO), or a bare rewind of the sample stamps. A command older than one already
+    sent is dropped and counted (old_stamp_commands).
+    """
+    board = start_board(env, release_after=10**9)
+    # A reconnect also restarts the stamps: link timeout 2 s, none spurious on a loaded host.
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, stamp_source='board', link_timeout_s=2.0)))
+    probe, imus, cmd = command_probe(env)
+    arm(env, probe, bridge)
+    env.spin_for(2.0)   # board time >= 2 s: the restarted stamps are all older
+
+    def command(header: Any) -> int:
+        """Publish a command answering ``header``; the board's PWM frame count before."""
+        msg = WrenchStamped()
+        msg.header = header
+        msg.wrench.torque.y = 0.3
+        before = board.stats.pwm_frames
+        cmd.publish(msg)
+        return before
+
+    before = command(imus[-1].header)
+    assert env.spin_until(lambda: board.stats.pwm_frames > before, 5.0)
+    old = imus[-5].header
+    before = command(old)
+    assert env.spin_until(lambda: bridge.link_statistics()['old_stamp_commands'] == 1, 5.0), (
+        bridge.link_statistics())
+    assert board.stats.pwm_frames == before
+    n = len(imus)
+    with board._lock:
+        board.hold_ticks = 0   # the board clock restarts near 0
+        if how == 'reboot':    # ... with a reboot: disarmed, unconfigured, HELLO
+            board._disarm()
+            board.configured = False
+    if how == 'reboot':
+        assert env.spin_until(lambda: bridge.link_statistics()['board_resets'] == 1, 5.0)
+        arm(env, probe, bridge)
+    assert env.spin_until(lambda: len(imus) > n + 5, 5.0)
+    header = imus[-1].header
+    assert _stamp_s(header) < _stamp_s(old)
+    before = command(header)
+    assert env.spin_until(lambda: board.stats.pwm_frames > before, 5.0)
+    assert bridge.link_statistics()['old_stamp_commands'] == 1
+
+
+def _streams(env: Env, bridge: SerialBridgeNode, frames: int = 20) -> bool:
+    """True when ``frames`` more SENSOR frames reach the bridge within 5 s."""
+    n = bridge.link_statistics()['sensor_frames']
+    return env.spin_until(lambda: bridge.link_statistics()['sensor_frames'] >= n + frames, 5.0)
+
+
+def test_unknown_ack_result_codes_do_not_stop_the_link(env: Env) -> None:
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board)))
+    assert env.spin_until(lambda: bridge.link_statistics()['hold_configured'] == 1, 10.0)
+    with board._lock:   # result codes no AckResult knows (a newer firmware)
+        board._send(p.ConfigAckFrame(0, 200, board.config))
+        board._send(p.HoldAckFrame(0, 201, board.hold_config))
+    assert _streams(env, bridge)
+    stats = bridge.link_statistics()
+    assert stats['connected'] == 1 and stats['frame_handler_errors'] == 0
+
+
+@pytest.mark.parametrize('link_process', [True, False], ids=['link_process', 'link_thread'])
+def test_a_failing_frame_handler_is_counted_and_the_link_keeps_reading(
+        env: Env, link_process: bool) -> None:
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, link_process=link_process)))
+    assert _streams(env, bridge)
+    handler, failed = bridge._link.on_frame, []
+
+    def fail_once(frame: p.Frame, t_rx: float) -> None:
+        if not failed:
+            failed.append(frame)
+            raise RuntimeError('handler bug')
+        handler(frame, t_rx)
+
+    bridge._link.on_frame = fail_once
+    assert env.spin_until(lambda: bool(failed), 5.0)
+    assert _streams(env, bridge)
+    stats = bridge.link_statistics()
+    assert stats['connected'] == 1 and stats['frame_handler_errors'] == 1
+
+
+def _stamp_s(header: Any) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def test_arm_racing_a_disconnect_does_not_arm(env: Env) -> None:
+    """~/arm while the link drops: arm() decides under the bridge lock, after the disconnect."""
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board)))
+    assert env.spin_until(lambda: bridge.link_statistics()['hold_configured'] == 1, 10.0)
+    results: list[tuple[bool, str]] = []
+    caller = threading.Thread(target=lambda: results.append(bridge.arm(True)))
+    with bridge._lock:   # _on_disconnect in its critical section, on the link's thread
+        caller.start()
+        time.sleep(0.2)
+        bridge._configured = bridge._hold_acked = bridge._arm_wanted = False
+        bridge._board_armed.clear()
+    caller.join(timeout=5.0)
+    assert results and not results[0][0], results
+    assert board.stats.arms == 0 and bridge.link_statistics()['arm_requested'] == 0
+
+
 def _lqr_graph(env: Env, board: SimBoard, **bridge_extra: Any) -> SerialBridgeNode:
     """imu_filter + classical LQR of balancebot_bringup's graph, in this executor."""
     graph = pytest.importorskip('balancebot_bringup.graph')
@@ -357,7 +496,8 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
                           and bridge.link_statistics()['hold_configured'] == 1, 20.0)
     assert not board.armed and bridge.link_statistics()['arm_requested'] == 0
     arm(env, probe, bridge)
-    assert env.spin_until(lambda: board.stats.pwm_frames > pwm_before + 20, 20.0)
+    assert env.spin_until(lambda: board.stats.pwm_frames > pwm_before + 20, 20.0), (
+        bridge.link_statistics(), board.stats)
     stats = bridge.link_statistics()
     print(f'{how}: watchdog off after {1e3 * (t_off - t_last):.1f} ms (limit 100 ms + one '
           f'{1e3 * TS:.0f} ms period), reconnects {stats["connects"] - 1}, '
@@ -368,7 +508,8 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     assert board.configured
 
 
-def test_shutdown_sends_stop(env: Env) -> None:
+def _driving_bridge(env: Env) -> tuple[SimBoard, SerialBridgeNode]:
+    """A held board, armed, driven at PWM < 0; the bridge is NOT destroyed by the fixture."""
     board = start_board(env, release_after=10**9)
     bridge = SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(board))
     env.executor.add_node(bridge)
@@ -379,6 +520,11 @@ def test_shutdown_sends_stop(env: Env) -> None:
     msg.wrench.torque.y = -0.8
     cmd.publish(msg)
     assert env.spin_until(lambda: board.pwm[0] < 0, 5.0)
+    return board, bridge
+
+
+def test_shutdown_sends_stop(env: Env) -> None:
+    board, bridge = _driving_bridge(env)
     env.executor.remove_node(bridge)
     bridge.destroy_node()
     deadline = time.monotonic() + 2.0
@@ -386,6 +532,31 @@ def test_shutdown_sends_stop(env: Env) -> None:
         time.sleep(0.01)
     assert board.pwm == (0, 0) or not board.armed
     assert not board.armed and board.applied_pwm == (0, 0)
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_signal_to_the_link_process_still_stops_the_board(env: Env, sig: str) -> None:
+    """A signal to the link child: the board is disarmed anyway, well within its hold timeout.
+
+    A terminal Ctrl-C reaches the child too (SIGINT): it must leave the link to the node, whose
+    shutdown then still disarms the board; SIGTERM ends the child, which disarms first.
+    """
+    board, bridge = _driving_bridge(env)
+    pid = bridge.link_statistics()['link_process_pid']
+    assert pid > 0
+    os.kill(pid, getattr(signal, sig))
+    if sig == 'SIGINT':
+        time.sleep(0.3)   # the child has handled the signal; then the node shuts down
+        env.executor.remove_node(bridge)
+        bridge.destroy_node()
+    # Well within hold_timeout_s (1.5 s): the board got ARM 0 (counted), not its hold timeout.
+    deadline = time.monotonic() + 1.0
+    while board.armed and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not board.armed and board.stats.disarms == 1 and board.applied_pwm == (0, 0)
+    if sig == 'SIGTERM':
+        env.executor.remove_node(bridge)
+        bridge.destroy_node()
 
 
 def test_bad_parameters_are_rejected(env: Env) -> None:
