@@ -273,8 +273,9 @@ class FuzzyBranch:
         z1 = (y2 - lo1) * k1
         z1 = 0.0 if z1 < 0.0 else 1.0 if z1 > 1.0 else z1
         e = reference - y1
-        if self.error_rate_weight:
-            e -= self.error_rate_weight * y2
+        lam = self.error_rate_weight
+        if lam:
+            e -= lam * y2
         gain = self.output_gain
         if self.adapt:
             scale = self.output_sensitivity * e * gain      # = -dE/du * G
@@ -282,7 +283,13 @@ class FuzzyBranch:
             y = self.learner.step2(z0, z1, rate_w * scale, rate_c * scale, rate_sigma * scale)
         else:
             y = self.learner.output_floats([z0, z1])
-        return self._finish(gain * y, e, (y1, y2))
+        u = gain * y                                        # _finish, inlined
+        lim = self.u_max
+        u = lim if u > lim else -lim if u < -lim else u
+        self.last_error = e
+        self.last_output = u
+        self.last_inputs = (y1, y2)
+        return u
 
     def _finish(self, u: float, e: float, values: tuple[float, ...]) -> float:
         """Branch saturation; keeps ``e``, ``u`` and the inputs for telemetry."""
@@ -542,7 +549,9 @@ class LeanReference:
                  theta_ref_rad: float = 0.0) -> float:
         """Tilt reference, rad, from the wheel position (m) and speed (m/s)."""
         lean = self.k_x * (x_m - x_ref_m) + self.k_v * x_dot_mps
-        return theta_ref_rad - min(max(lean, -self.max_rad), self.max_rad)
+        m = self.max_rad
+        lean = -m if -m > lean else lean                    # max(lean, -m), NaN passes
+        return theta_ref_rad - (m if m < lean else lean)    # min(., m)
 
 
 def wheel_branch_inputs(x_m: float, x_dot_mps: float, x_ref_m: float, x_dot_ref_mps: float = 0.0,
@@ -592,7 +601,7 @@ class FuzzyController:
         """Total wheel torque command, N*m (adapts both branches).
 
         Driven: the lean loop gets ``x_dot - x_dot_ref`` for ``x_dot``, the wheel branch
-        :func:`wheel_branch_inputs`.
+        :func:`wheel_branch_inputs` (inlined here: the same three subtractions).
         """
         x = obs.x_m
         v_err = obs.x_dot_mps - ref.x_dot_mps
@@ -601,9 +610,8 @@ class FuzzyController:
         if self.lean is not None:
             theta_ref = self.lean(x, v_err, ref.x_m, theta_ref)
         u_theta = self.tilt.step2(theta, obs.theta_dot_radps, theta_ref)
-        x_w, v_w, x_ref_w = wheel_branch_inputs(x, obs.x_dot_mps, ref.x_m, ref.x_dot_mps,
-                                                ref.x_drive_m)
-        u_x = self.wheel.step2(x_w, v_w, x_ref_w)
+        x_drive = ref.x_drive_m                             # wheel_branch_inputs, inlined
+        u_x = self.wheel.step2(x - x_drive, v_err, ref.x_m - x_drive)
         return self.fusion.fuse(u_theta, u_x, theta)
 
     def telemetry(self) -> dict[str, float]:

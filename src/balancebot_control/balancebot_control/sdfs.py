@@ -25,14 +25,19 @@ Naming: the paper calls the left spread sigma-bar and the right one sigma-underb
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
+import types
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 #: Which learning rate (eta_w, eta_c or eta_sigma) adapts each parameter group.
 ETA_GROUPS = ('w', 'c', 'sigma')
+#: Instance attributes rebuilt by ``_pack`` (not pickled): the flat buffer, its views and the
+#: specialized hot path bound to them.
+_DERIVED = ('_flat', '_grad', '_grad_views', '_flat_buffer', '_flat_struct', 'step2')
 
 
 class SDFSError(ValueError):
@@ -131,7 +136,7 @@ class Learner:
     def __getstate__(self) -> dict:
         """Pickle/deepcopy: plain parameter arrays; :meth:`__setstate__` re-packs them."""
         state = {k: v for k, v in self.__dict__.items()
-                 if k not in ('_flat', '_grad', '_grad_views', '_flat_buffer', '_flat_struct')}
+                 if k not in _DERIVED}
         state['params'] = {k: v.copy() for k, v in self.params.items()}
         return state
 
@@ -294,12 +299,6 @@ class SDFS(Learner):
         }
         self.groups = {'w': 'w', 'c': 'c', 'sigma_left': 'sigma', 'sigma_right': 'sigma'}
         self._pack()
-        # step2: flat indices (centre, left, right spread) of rule k's sets of inputs 0 and 1
-        n_s, block = self.n_sets, self.n_inputs * self.n_sets
-        self._rule_index = tuple(
-            tuple(j for i in range(2) for j in (n_s + i * n_s + k, n_s + block + i * n_s + k,
-                                                 n_s + 2 * block + i * n_s + k))
-            for k in range(n_s)) if self.n_inputs == 2 else ()
 
     def memberships(self, z: ArrayLike) -> NDArray[np.float64]:
         """Grades ``mu_ik`` (n, N_s) of eq 6."""
@@ -378,6 +377,12 @@ class SDFS(Learner):
             return self.step2(z[0], z[1], rate_w, rate_c, rate_sigma)
         return super().step_floats(z, rate_w, rate_c, rate_sigma)
 
+    def _pack(self) -> None:
+        """Flat parameter buffer (:meth:`Learner._pack`), then bind the unrolled :meth:`step2`."""
+        super()._pack()
+        if self.n_inputs == 2:
+            self.step2 = types.MethodType(_unrolled_step2(self.n_sets), self)
+
     def step2(self, z0: float, z1: float, rate_w: float, rate_c: float,
               rate_sigma: float) -> float:
         """:meth:`step_floats` for two inputs, one pass over the ``N_s`` rules (the hot path).
@@ -386,52 +391,72 @@ class SDFS(Learner):
         ``-0.5 r0^2 - 0.5 r1^2`` (``r = (z - c) / sigma_side``, eqs 6-7), its normalized firing
         (eq 8), and then its consequent, centres and active-side spreads (11)-(14, 21) are
         handled together; the arithmetic is that of the numpy path (module docstring).
+
+        A two-input SDFS replaces this method per instance by the code of
+        :func:`_step2_source` for its ``N_s`` (straight-line, parameters in local variables);
+        this one only remains for other input counts, and refuses them.
         """
-        if not self._rule_index:
-            msg = f'sdfs: step2 needs a two-input SDFS, this one has {self.n_inputs} inputs'
-            raise SDFSError(msg)
-        p = self._flat.tolist()
-        log_fs = []
-        sides = []
-        for jc0, jl0, jr0, jc1, jl1, jr1 in self._rule_index:
-            d0 = z0 - p[jc0]
-            j0 = jl0 if d0 < 0.0 else jr0
-            s0 = p[j0]
-            d1 = z1 - p[jc1]
-            j1 = jl1 if d1 < 0.0 else jr1
-            s1 = p[j1]
-            r0 = d0 / s0
-            r1 = d1 / s1
-            log_fs.append(-0.5 * r0 * r0 - 0.5 * r1 * r1)
-            sides.append((d0, j0, s0, d1, j1, s1))
-        top = max(log_fs)
-        f = [math.exp(v - top) for v in log_fs]
-        total = sum(f)
-        y = 0.0
-        fbar = []
-        for k in range(self.n_sets):
-            fb = f[k] / total
-            fbar.append(fb)
-            y += fb * p[k]
-        w_max, s_min, s_max = self.w_max, self.sigma_min, self.sigma_max
-        for k, (jc0, _, _, jc1, _, _) in enumerate(self._rule_index):
-            fb = fbar[k]
-            d0, j0, s0, d1, j1, s1 = sides[k]
-            w_k = p[k]
-            common = fb * (w_k - y)
-            w = w_k + rate_w * fb
-            p[k] = w_max if w > w_max else -w_max if w < -w_max else w
-            if d0 != 0.0:
-                g = common * d0 / (s0 * s0)
-                c = p[jc0] + rate_c * g
-                p[jc0] = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
-                s = s0 + rate_sigma * g * d0 / s0
-                p[j0] = s_min if s < s_min else s_max if s > s_max else s
-            if d1 != 0.0:
-                g = common * d1 / (s1 * s1)
-                c = p[jc1] + rate_c * g
-                p[jc1] = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
-                s = s1 + rate_sigma * g * d1 / s1
-                p[j1] = s_min if s < s_min else s_max if s > s_max else s
-        self._store(p)
-        return y
+        msg = f'sdfs: step2 needs a two-input SDFS, this one has {self.n_inputs} inputs'
+        raise SDFSError(msg)
+
+
+def _step2_source(n_sets: int) -> str:
+    """Source of :meth:`SDFS.step2` unrolled over ``n_sets`` rules of two inputs.
+
+    Local ``w{k}``, ``c{i}_{k}``, ``l{i}_{k}``, ``r{i}_{k}`` hold the consequent, centre, left and
+    right spread of set ``k`` of input ``i`` (the ``_pack`` layout, read with one ``tolist`` and
+    written back with one ``pack_into``). Per rule, in this order: ``d = z - c``, the active
+    spread (left if ``d < 0``), ``q = d / sigma``, the log firing ``-0.5 q0 q0 - 0.5 q1 q1``
+    (eqs 6-7); the largest log firing (the first one on ties, as ``max``), ``f = exp(v - top)``,
+    their sum left to right (Python 3.11's ``sum``), ``fbar = f / total`` (eq 8) and
+    ``y = 0.0 + fbar_0 w_0 + ...`` (eq 9). Then per rule the updates (11)-(14) with the
+    projection (21): ``w``, and for each input with ``d != 0`` its centre and active spread.
+    """
+    ks = range(n_sets)
+    names = ([f'w{k}' for k in ks]
+             + [f'{p}{i}_{k}' for p in 'clr' for i in (0, 1) for k in ks])
+    state = ', '.join(names)
+    lines = ['def step2(self, z0, z1, rate_w, rate_c, rate_sigma):',
+             f'    ({state},) = self._flat.tolist()',
+             '    w_max = self.w_max',
+             '    s_min = self.sigma_min',
+             '    s_max = self.sigma_max']
+    for k in ks:
+        for i in (0, 1):
+            lines += [f'    d{i}_{k} = z{i} - c{i}_{k}',
+                      f'    s{i}_{k} = l{i}_{k} if d{i}_{k} < 0.0 else r{i}_{k}',
+                      f'    q{i} = d{i}_{k} / s{i}_{k}']
+        lines.append(f'    v{k} = -0.5 * q0 * q0 - 0.5 * q1 * q1')
+    lines.append('    top = v0')
+    lines += [f'    if v{k} > top:\n        top = v{k}' for k in ks[1:]]
+    lines += [f'    f{k} = exp(v{k} - top)' for k in ks]
+    lines.append('    total = ' + ' + '.join(f'f{k}' for k in ks))
+    lines += [f'    fb{k} = f{k} / total' for k in ks]
+    lines.append('    y = 0.0 + ' + ' + '.join(f'fb{k} * w{k}' for k in ks))
+    for k in ks:
+        lines += [f'    common = fb{k} * (w{k} - y)',
+                  f'    w = w{k} + rate_w * fb{k}',
+                  f'    w{k} = w_max if w > w_max else -w_max if w < -w_max else w']
+        for i in (0, 1):
+            d, s = f'd{i}_{k}', f's{i}_{k}'
+            lines += [f'    if {d} != 0.0:',
+                      f'        g = common * {d} / ({s} * {s})',
+                      f'        c = c{i}_{k} + rate_c * g',
+                      f'        c{i}_{k} = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c',
+                      f'        s = {s} + rate_sigma * g * {d} / {s}',
+                      '        s = s_min if s < s_min else s_max if s > s_max else s',
+                      f'        if {d} < 0.0:',
+                      f'            l{i}_{k} = s',
+                      '        else:',
+                      f'            r{i}_{k} = s']
+    lines += [f'    self._flat_struct.pack_into(self._flat_buffer, 0, {state})',
+              '    return y']
+    return '\n'.join(lines) + '\n'
+
+
+@functools.cache
+def _unrolled_step2(n_sets: int):
+    """The function compiled from :func:`_step2_source` (one per ``N_s``)."""
+    namespace = {'exp': math.exp}
+    exec(compile(_step2_source(n_sets), f'<sdfs step2, N_s={n_sets}>', 'exec'), namespace)
+    return namespace['step2']
