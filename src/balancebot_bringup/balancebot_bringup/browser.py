@@ -61,7 +61,7 @@ class HeadlessPage:
             if not pages:
                 msg = 'chromium opened no page'
                 raise BrowserError(msg)
-            self._ws = connect(pages[0]['webSocketDebuggerUrl'], max_size=None)
+            self._ws = connect(pages[0]['webSocketDebuggerUrl'], max_size=None).__enter__()
         except BaseException:
             self._stop()
             raise
