@@ -60,19 +60,31 @@ def service_patterns(calls: int, executor: str = 'single') -> dict[str, float]:
     ex.add_node(server)
     ex.add_node(client_node)
     try:
+        ready_by = time.monotonic() + 30.0
         while not client.service_is_ready():
+            if time.monotonic() > ready_by:
+                msg = 'bench_trigger service not ready within 30 s'
+                raise RuntimeError(msg)
             ex.spin_once(timeout_sec=0.05)
         out = {}
         for label in ('spin_until_future_complete', 'spin_once_loop'):
             t0 = time.perf_counter()
+            lost = 0
             for _ in range(calls):
                 fut = client.call_async(Trigger.Request())
                 if label == 'spin_once_loop':
-                    while not fut.done():
+                    give_up = time.monotonic() + 10.0
+                    while not fut.done() and time.monotonic() < give_up:
                         ex.spin_once(timeout_sec=0.05)
                 else:   # with a timeout: see balancebot_node_helpers.node_main.spin_forever
                     rclpy.spin_until_future_complete(client_node, fut, executor=ex,
                                                      timeout_sec=10.0)
+                if not fut.done():      # a lost answer (Fast DDS): counted, not averaged in
+                    client.remove_pending_request(fut)
+                    lost += 1
+            if lost:
+                msg = f'{label}: {lost} of {calls} calls got no answer within 10 s'
+                raise RuntimeError(msg)
             out[f'{label}_ms'] = 1e3 * (time.perf_counter() - t0) / calls
         return out
     finally:

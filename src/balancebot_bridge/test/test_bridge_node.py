@@ -294,6 +294,29 @@ def test_estop_topic_and_service_disarm(env: Env) -> None:
     assert board.stats.disarms == 2 and board.stats.arms == 2
 
 
+def test_the_boards_fall_cutoff_disarms_until_the_next_arm(env: Env) -> None:
+    """The board clears TILT below half the limit (a robot lifted up); the bridge does not."""
+    board = start_board(env, release_after=10**9)
+    bridge = env.add(SerialBridgeNode(context=env.context, parameter_overrides=bridge_params(
+        board, hold_after_s=0.0, command_timeout_s=5.0)))
+    probe, imus, cmd = command_probe(env)
+    arm(env, probe, bridge)
+    board.release()                   # no command: the robot falls from case1's 8 deg
+    assert env.spin_until(lambda: board.faults & p.Fault.TILT, 20.0)
+    assert env.spin_until(lambda: not board.armed, 5.0)
+    stats = bridge.link_statistics()
+    assert stats['tilt_disarms'] == 1 and stats['arm_requested'] == 0
+    sent = board.stats.pwm_frames
+    msg = WrenchStamped()
+    msg.header = imus[-1].header
+    msg.wrench.torque.y = 0.8
+    cmd.publish(msg)                  # the host keeps commanding: nothing reaches the motors
+    env.spin_for(0.3)
+    assert board.stats.pwm_frames == sent and board.applied_pwm == (0, 0)
+    arm(env, probe, bridge)           # an explicit ~/arm while still fallen: TILT disarms again
+    assert env.spin_until(lambda: bridge.link_statistics()['tilt_disarms'] == 2, 5.0)
+
+
 def test_a_failed_arm_does_not_arm_later(env: Env) -> None:
     """ARMED not seen within 0.5 s: ~/arm reports failure and the board stays disarmed."""
     board = start_board(env, release_after=10**9)

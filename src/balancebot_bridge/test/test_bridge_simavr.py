@@ -94,11 +94,18 @@ class Session:
         return [f.payload for f in self.frames if isinstance(f.payload, cls)]
 
 
-def _configure(s: Session, arm: bool = True) -> None:
+def _configure(s: Session, arm: bool = True, timeout_s: float = 60.0) -> None:
+    """HELLO, then CONFIG (sent again every second until acknowledged), then ARM 1."""
+    end = time.monotonic() + timeout_s
     while not s.of(p.HelloFrame):
+        assert time.monotonic() < end, 'no HELLO from the firmware'
         s.pump()
-    s.send(p.ConfigFrame(accel_range_g=4, gyro_range_dps=500))
+    resend = 0.0
     while not s.of(p.ConfigAckFrame):
+        assert time.monotonic() < end, 'the firmware never acknowledged CONFIG'
+        if time.monotonic() >= resend:
+            s.send(p.ConfigFrame(accel_range_g=4, gyro_range_dps=500))
+            resend = time.monotonic() + 1.0
         s.pump()
     if arm:
         s.send(p.ArmFrame(1))
