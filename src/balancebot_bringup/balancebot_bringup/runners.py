@@ -350,11 +350,13 @@ class MultiProcessRunner:
 
 
 def start_held_plant(node: Any, executor: Any, recorder: Any, timeout_s: float,
-                     dead: Callable[[], dict[str, int]]) -> None:
+                     dead: Callable[[], dict[str, int]], *,
+                     started: Callable[[], bool] | None = None) -> None:
     """Call ``plant/reset`` once ``recorder`` matched the plant's and every known publisher.
 
     The plant was started with ``autostart: false``; raises :class:`RunnerError` when the reset
-    service does not answer or a node died.
+    service does not answer (and ``started()``, e.g. the plant's status, does not show the
+    episode running) or a node died.
     """
     from std_srvs.srv import Trigger
 
@@ -368,9 +370,16 @@ def start_held_plant(node: Any, executor: Any, recorder: Any, timeout_s: float,
         msg = f'node(s) died before the episode started: {dead()}'
         raise RunnerError(msg)
     future = client.call_async(Trigger.Request())
-    if not spin_until(executor, future.done, timeout_s) or not future.result().success:
+    # Not sent twice (a second reset would restart the recorded episode): a lost answer (Fast
+    # DDS drops one whose reader is not matched within 100 ms) counts as success once the
+    # plant's latched status shows the episode running.
+    spin_until(executor, lambda: future.done() or bool(started and started()), timeout_s)
+    answered = future.done() and future.result().success
+    if not answered and not (started and started()):
         msg = 'plant/reset did not start the recorded episode'
         raise RunnerError(msg)
+    if not future.done():
+        client.remove_pending_request(future)
     node.destroy_client(client)
 
 
@@ -398,6 +407,10 @@ class EpisodeMonitor:
     def finished(self) -> bool:
         """True once an episode reached ``finished`` or ``fallen``."""
         return self.status.get('state') in ('finished', 'fallen')
+
+    def running(self) -> bool:
+        """True once an episode started (``running``, or already over)."""
+        return self.status.get('state') in ('running', 'finished', 'fallen')
 
 
 def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | None = None,
@@ -464,7 +477,8 @@ def run_graph(config: GraphConfig, *, runner: str = 'multi', executor: str | Non
             graph.start(wait_ready=lambda names: wait_for_nodes(
                 monitor.node, spin, names, 60.0, graph.dead))
             if hold:
-                start_held_plant(monitor.node, spin, recorder, 60.0, graph.dead)
+                start_held_plant(monitor.node, spin, recorder, 60.0, graph.dead,
+                                 started=monitor.running)
         t_start = time.perf_counter()
         end = time.monotonic() + (duration_s if duration_s is not None else timeout_s)
         while time.monotonic() < end:

@@ -102,3 +102,46 @@ def test_arm_keeps_asking_while_the_bridge_refuses(fake_time) -> None:
     node = SimpleNamespace(create_client=lambda *_a: client, destroy_client=lambda _c: None)
     assert not hil._arm_bridge(node, executor, end=clock() + 1.0)
     assert client.calls > 3
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.subscriptions: dict[str, object] = {}
+
+    def matched(self, _topics: object) -> bool:
+        return True
+
+
+def _plant_node(client: FakeClient) -> SimpleNamespace:
+    return SimpleNamespace(create_client=lambda *_a: client, destroy_client=lambda _c: None,
+                           resolve_topic_name=lambda t: t)
+
+
+def test_a_lost_plant_reset_answer_counts_once_the_episode_runs(fake_time, monkeypatch):
+    """The recorded episode's plant/reset is sent ONCE (a second would restart it)."""
+    pytest.importorskip('std_srvs')
+    from balancebot_bringup import runners
+    from balancebot_node_helpers import node_main
+
+    clock, executor = fake_time
+    monkeypatch.setattr(node_main.time, 'monotonic', clock)
+    client = FakeClient(clock, lost=1)
+    start = clock()
+    running = lambda: clock() > start + 1.0   # noqa: E731  the plant's status: running after 1 s
+    runners.start_held_plant(_plant_node(client), executor, _Recorder(), 30.0, lambda: {},
+                             started=running)
+    assert client.calls == 1 and len(client.removed) == 1
+
+
+def test_a_lost_plant_reset_answer_without_a_running_episode_fails(fake_time, monkeypatch):
+    pytest.importorskip('std_srvs')
+    from balancebot_bringup import runners
+    from balancebot_node_helpers import node_main
+
+    clock, executor = fake_time
+    monkeypatch.setattr(node_main.time, 'monotonic', clock)
+    client = FakeClient(clock, lost=1)
+    with pytest.raises(runners.RunnerError, match='did not start the recorded episode'):
+        runners.start_held_plant(_plant_node(client), executor, _Recorder(), 5.0, lambda: {},
+                                 started=lambda: False)
+    assert client.calls == 1
