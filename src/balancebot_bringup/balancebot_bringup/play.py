@@ -38,6 +38,8 @@ from balancebot_bringup.recorder import (
 NOT_BY_DEFAULT = ('/clock',)
 #: --lockstep: re-publish the unanswered stamp's messages after this long, s (the plant's 0.25).
 RESEND_S = 0.25
+#: After every subscriber matched (seen from our side), wait this long before the first message.
+MATCH_SETTLE_S = 0.5
 
 
 class PlayError(RuntimeError):
@@ -127,7 +129,9 @@ class BagPlayer:
     def wait_for_subscribers(self, spin: Callable[[float], None], timeout_s: float) -> bool:
         """Spin until every publisher (and the ``lockstep`` answer subscription) is matched.
 
-        Returns False when the timeout came first.
+        Then ``MATCH_SETTLE_S`` more: matching is per side, and a subscriber that our publisher
+        already counts may not have matched it yet (a best-effort message is then lost; CI
+        once missed the first 13 samples). Returns False when the timeout came first.
         """
         end = time.monotonic() + timeout_s
 
@@ -137,6 +141,9 @@ class BagPlayer:
 
         while time.monotonic() < end:
             if matched():
+                settle = time.monotonic() + MATCH_SETTLE_S
+                while time.monotonic() < settle:
+                    spin(0.05)
                 return True
             spin(0.05)
         return matched()
