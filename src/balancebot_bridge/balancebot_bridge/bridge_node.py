@@ -20,8 +20,8 @@ one for the other (no ``plant/*`` topics, no ``~/reset``; ``/clock`` only with `
   reconnect, board reboot and CONFIG comes back disarmed. **E-stop**: ``~/estop``
   (std_srvs/Trigger) or any message on ``estop`` (std_msgs/Empty) sends ARM 0 at once (the board
   cuts the motors on arrival, within one period) and disarms until the next ``~/arm``; so does
-  the board's TILT fault (its fall cutoff, which the board itself clears again below half the
-  limit: the bridge latches it, counted as ``tilt_disarms``);
+  a TILT fault raised while armed (the board's fall cutoff, which the board itself clears again
+  below half the limit: the bridge latches it, counted as ``tilt_disarms``);
 * **hold mode**: after the board's configuration the bridge sends HOLD_CONFIG (``hold_gains``
   converted to the board's duty units with the motor map, ``hold_after_s``, ``hold_timeout_s``,
   ``hold_handback_periods``); with hold on, the host watchdog no longer sends PWM 0 on stale
@@ -238,6 +238,7 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._hold_handbacks = 0
         self._estops = 0
         self._tilt_disarms = 0
+        self._board_tilt = False    # the TILT fault bit of the last SENSOR frame
         self._commands_disarmed = 0
         self._stale_events = 0
         self._host_alive = False
@@ -578,11 +579,15 @@ class SerialBridgeNode(NumericParametersMixin, Node):
         self._prev_enc, self._prev_board_s = enc, board_s
         self._wheel_speed = (float(vel[0]), float(vel[1]))
         self._board_faults, self._board_status = msg.faults, msg.status
-        if msg.faults & p.Fault.TILT and self._arm_wanted:
+        tilt = bool(msg.faults & p.Fault.TILT)
+        if tilt and not self._board_tilt and self._arm_wanted:
             # The board's fall cutoff clears again below half the limit (a robot lifted up):
-            # the bridge latches it, no PWM until an explicit ~/arm.
+            # the bridge latches a fall while armed, no PWM until an explicit ~/arm (an arm
+            # while the robot lies there is the operator's decision: the board's own cutoff
+            # keeps the motors off until it is upright).
             self._tilt_disarms += 1
             self.estop('the board reported TILT (fall cutoff); ~/arm to drive again')
+        self._board_tilt = tilt
         if self._host_alive and not msg.status & p.Status.HOST_ALIVE:
             self._host_silent_events += 1   # the board heard no heartbeat for 0.5 s
         self._host_alive = bool(msg.status & p.Status.HOST_ALIVE)

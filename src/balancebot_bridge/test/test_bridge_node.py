@@ -313,8 +313,14 @@ def test_the_boards_fall_cutoff_disarms_until_the_next_arm(env: Env) -> None:
     cmd.publish(msg)                  # the host keeps commanding: nothing reaches the motors
     env.spin_for(0.3)
     assert board.stats.pwm_frames == sent and board.applied_pwm == (0, 0)
-    arm(env, probe, bridge)           # an explicit ~/arm while still fallen: TILT disarms again
-    assert env.spin_until(lambda: bridge.link_statistics()['tilt_disarms'] == 2, 5.0)
+    # An explicit ~/arm while it lies there is the operator's: accepted, and the board's own
+    # cutoff keeps the motors off while it is tilted.
+    arm(env, probe, bridge)
+    msg.header = imus[-1].header
+    cmd.publish(msg)
+    env.spin_for(0.3)
+    assert board.armed and board.faults & p.Fault.TILT and board.applied_pwm == (0, 0)
+    assert bridge.link_statistics()['tilt_disarms'] == 1
 
 
 def test_a_failed_arm_does_not_arm_later(env: Env) -> None:
