@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import pytest
-import rclpy
 from balancebot_description.description_node import DescriptionPublisher
 from balancebot_description.urdf_model import read_urdf
-from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -19,17 +17,8 @@ pytestmark = pytest.mark.ros
 
 @pytest.fixture
 def ros():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    ex = node_main.make_executor(ctx)
-    try:
+    with node_main.ros_context() as (ctx, ex):
         yield ctx, ex
-    finally:
-        for node in list(ex.get_nodes()):
-            ex.remove_node(node)
-            node.destroy_node()
-        ex.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_late_subscriber_gets_the_urdf_once(ros):
