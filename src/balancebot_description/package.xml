@@ -16,7 +16,6 @@
        installs; the pip-only wheels lack it: no TF then). -->
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>balancebot_node_helpers</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from balancebot_node_helpers.share import share_path
 
 SOURCES = ('sim', 'serial', 'none')
 MODES = ('lockstep', 'realtime')
@@ -131,18 +132,7 @@ class GraphConfig:
 
 def package_config_dir(package: str) -> Path:
     """``share/<package>/config`` of the install, else the source tree's ``config``."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            share = Path(get_package_share_directory(package)) / 'config'
-            if share.is_dir() and any(share.glob('*.yaml')):
-                return share
-        except PackageNotFoundError:
-            pass
-    except ImportError:
-        pass
-    module = importlib.import_module(package)
-    return Path(module.__file__).resolve().parents[1] / 'config'
+    return share_path(package, 'config', lambda d: d.is_dir() and any(d.glob('*.yaml')))
 
 
 def load_package_parameters(package: str) -> dict[str, dict[str, Any]]:

@@ -76,17 +76,9 @@ LIVE_PLOT_PAGE = 'live_plot.html'
 
 def live_plot_path() -> Path:
     """The browser page plotting ``/live_view/state`` (installed share, else the source tree)."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            page = Path(get_package_share_directory('balancebot_bringup')) / 'web' / LIVE_PLOT_PAGE
-            if page.is_file():
-                return page
-        except PackageNotFoundError:
-            pass
-    except ImportError:
-        pass
-    return Path(__file__).resolve().parents[1] / 'web' / LIVE_PLOT_PAGE
+    from balancebot_node_helpers.share import share_path
+
+    return share_path('balancebot_bringup', f'web/{LIVE_PLOT_PAGE}', Path.is_file)
 
 
 def live_plot_url(host: str, port: int) -> str:

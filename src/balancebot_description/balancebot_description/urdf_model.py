@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree
 
+from balancebot_node_helpers.share import share_path
+
 PACKAGE = 'balancebot_description'
 URDF_NAME = 'balancebot.urdf'
 MOVING = ('revolute', 'continuous')
@@ -29,17 +31,7 @@ class UrdfError(ValueError):
 
 def share_dir() -> Path:
     """``share/balancebot_description`` of the install, else the package's source folder."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            share = Path(get_package_share_directory(PACKAGE))
-            if (share / 'urdf' / URDF_NAME).is_file():
-                return share
-        except PackageNotFoundError:
-            pass
-    except ImportError:
-        pass
-    return Path(__file__).resolve().parents[1]
+    return share_path(PACKAGE, f'urdf/{URDF_NAME}', Path.is_file).parents[1]
 
 
 def urdf_path() -> Path:
