@@ -524,6 +524,10 @@ def test_link_cut_board_watchdog_and_reconnect(env: Env, how: str) -> None:
     assert env.spin_until(lambda: bridge.link_statistics()['connects'] >= 2
                           and bridge.link_statistics()['hold_configured'] == 1, 20.0)
     assert not board.armed and bridge.link_statistics()['arm_requested'] == 0
+    # The robot fell during the outage (motors off); the CONFIG restarted the board's tilt
+    # filter, whose TILT comes back within ~1 s. Re-armed before that, the rising TILT would
+    # be a fall while armed and the bridge would disarm (its fall latch): re-arm after it.
+    env.spin_until(lambda: board.faults & p.Fault.TILT, 3.0)
     arm(env, probe, bridge)
     assert env.spin_until(lambda: board.stats.pwm_frames > pwm_before + 20, 20.0), (
         bridge.link_statistics(), board.stats)
