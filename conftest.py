@@ -2,6 +2,12 @@
 
 import os
 
+try:  # before any test module imports numpy (balancebot_sim.numerics: batched == scalar)
+    from balancebot_sim.numerics import pin_numpy_dispatch
+
+    pin_numpy_dispatch()
+except ImportError:  # the workspace is not on the path (pytest outside tools/ros_env.sh)
+    pass
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
 os.environ.setdefault('MPLBACKEND', 'Agg')

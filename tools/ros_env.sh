@@ -16,4 +16,9 @@ export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VIRTUAL_ENV"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 90) + 10 ))}"
 export MPLBACKEND=Agg
+# numpy's AVX-512 exp/arctan2 round differently from the C library: the batched engine would
+# not reproduce the scalar runner (balancebot_sim/numerics.py). Kept if the caller set either.
+if [ -z "${NPY_DISABLE_CPU_FEATURES+x}" ] && [ -z "${NPY_ENABLE_CPU_FEATURES+x}" ]; then
+  export NPY_DISABLE_CPU_FEATURES=X86_V4
+fi
 unset _bb_root _bb_nounset

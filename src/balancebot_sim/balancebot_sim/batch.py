@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from balancebot_sim.actuator import N_MOTORS, motor_constants
+from balancebot_sim.numerics import warn_if_numpy_differs
 from balancebot_sim.scenario import Scenario
 from balancebot_sim.sensors import (
     ACCEL_LSB_PER_G,
@@ -131,6 +132,7 @@ class BatchSimulator:
         if not scenarios:
             msg = 'BatchSimulator needs at least one scenario'
             raise BatchSimulatorError(msg)
+        warn_if_numpy_differs()   # the engine's bit-agreement with the scalar runner
         if seeds is None:
             seeds = [sc.seed for sc in scenarios]
         if len(seeds) != len(scenarios):

@@ -103,6 +103,24 @@ def _worker_fingerprint() -> str:
     return code_fingerprint()
 
 
+def _worker_numerics() -> list[str]:
+    from balancebot_sim.numerics import math_mismatches
+    return math_mismatches()
+
+
+def check_worker_numerics(results: dict[str, list[str]]) -> None:
+    """Refuse workers whose numpy exp/sin/cos/arctan2 round unlike ``math`` (sim.numerics).
+
+    Their batched episodes would not reproduce the scalar runner, so results would depend on
+    which worker ran them.
+    """
+    bad = {w: names for w, names in results.items() if names}
+    if bad:
+        msg = (f'Dask workers whose numpy rounds differently from math: {bad}; start them with '
+               'NPY_DISABLE_CPU_FEATURES=X86_V4 in their environment (tools/ros_env.sh sets it)')
+        raise ExecutorError(msg)
+
+
 @contextlib.contextmanager
 def open_executor(kind: str = 'process', workers: int | None = None,
                   scheduler: str | None = None) -> Iterator[Executor | None]:
@@ -139,6 +157,7 @@ def open_executor(kind: str = 'process', workers: int | None = None,
             msg = (f'Dask workers run other code than this client (code fingerprint {mine}): '
                    f'{other}; install the same checkout on every worker')
             raise ExecutorError(msg)
+        check_worker_numerics(client.run(_worker_numerics))
         yield client.get_executor()
 
 

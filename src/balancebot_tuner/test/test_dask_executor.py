@@ -10,7 +10,12 @@ import pytest
 from balancebot_sim.scenario import load_scenario
 from balancebot_tuner.evaluate import main as evaluate_main
 from balancebot_tuner.evaluation import EvaluationEngine
-from balancebot_tuner.executors import cluster_workers, open_executor
+from balancebot_tuner.executors import (
+    ExecutorError,
+    check_worker_numerics,
+    cluster_workers,
+    open_executor,
+)
 from balancebot_tuner.tune import main as tune_main
 
 distributed = pytest.importorskip('distributed')
@@ -66,3 +71,9 @@ def test_tune_on_dask_resumes(scheduler, tmp_path):
     assert tune_main(args) == 0
     again = json.loads((out / 'summary.json').read_text())
     assert again['episodes_run_this_process'] == 0 and again['j_best'] == first['j_best']
+
+
+def test_workers_whose_numpy_rounds_differently_are_refused():
+    check_worker_numerics({'tcp://127.0.0.1:1': [], 'tcp://127.0.0.1:2': []})
+    with pytest.raises(ExecutorError, match=r'127.0.0.1:2.*exp.*NPY_DISABLE_CPU_FEATURES=X86_V4'):
+        check_worker_numerics({'tcp://127.0.0.1:1': [], 'tcp://127.0.0.1:2': ['exp']})

@@ -1,0 +1,67 @@
+"""numpy's transcendental loops round like math (the batched engine's precondition)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import warnings
+
+import pytest
+
+from balancebot_sim import numerics
+
+
+@pytest.mark.parametrize(('environ', 'modules', 'pinned'), [
+    ({}, {}, True),
+    ({}, {'numpy': object()}, False),                                 # too late: numpy is in
+    ({'NPY_DISABLE_CPU_FEATURES': 'AVX512F'}, {}, False),              # the user's choice stays
+    ({'NPY_ENABLE_CPU_FEATURES': 'AVX2'}, {}, False),                  # numpy rejects both set
+])
+def test_pin_sets_the_variable_only_when_it_can_and_may(environ, modules, pinned):
+    before = dict(environ)
+    assert numerics.pin_numpy_dispatch(environ, modules) is pinned
+    if pinned:
+        assert environ == {'NPY_DISABLE_CPU_FEATURES': 'X86_V4'}
+    else:
+        assert environ == before
+
+
+def test_numpy_matches_math_in_this_process():
+    """The test session pins the dispatch (conftest.py): the batched engine tests rely on it."""
+    assert numerics.math_mismatches() == [], (
+        'numpy and math disagree here although NPY_DISABLE_CPU_FEATURES='
+        f'{os.environ.get("NPY_DISABLE_CPU_FEATURES")!r}: batched and scalar episodes diverge')
+
+
+def _child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.pop('NPY_DISABLE_CPU_FEATURES', None)
+    env.pop('NPY_ENABLE_CPU_FEATURES', None)
+    return env
+
+
+def test_importing_balancebot_sim_first_pins_a_fresh_process():
+    """A CLI started without tools/ros_env.sh: the package import sets the variable in time."""
+    code = ('import os, balancebot_sim, numpy\n'
+            'from balancebot_sim.numerics import math_mismatches\n'
+            'print(os.environ["NPY_DISABLE_CPU_FEATURES"], math_mismatches())\n')
+    out = subprocess.run([sys.executable, '-c', code], env=_child_env(), capture_output=True,
+                         text=True, timeout=120, check=True).stdout.split()
+    assert out == ['X86_V4', '[]']
+
+
+def test_warning_is_raised_once_when_the_probe_fails(monkeypatch):
+    monkeypatch.setattr(numerics, '_checked', None)
+    monkeypatch.setattr(numerics, 'math_mismatches', lambda: ['exp'])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        assert numerics.warn_if_numpy_differs() == ['exp']
+        assert numerics.warn_if_numpy_differs() == ['exp']
+    assert len(caught) == 1
+    assert 'NPY_DISABLE_CPU_FEATURES=X86_V4' in str(caught[0].message)
+    monkeypatch.setattr(numerics, '_checked', None)
+    monkeypatch.setattr(numerics, 'math_mismatches', list)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        assert numerics.warn_if_numpy_differs() == []
