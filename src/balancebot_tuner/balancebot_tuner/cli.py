@@ -194,6 +194,14 @@ def user_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+def print_result(result: Any, report: Path, as_json: bool) -> None:
+    """Print ``result`` as JSON (``--json``) or the markdown ``report`` a CLI just wrote."""
+    if as_json:
+        print(dump_json(result))
+    else:
+        print(report.read_text(encoding='utf-8'))
+
+
 def run_main(prog: str, body: Callable[[], int]) -> int:
     """Run ``body``; report user errors as ``prog: error: message`` on stderr, exit code 2."""
     try:

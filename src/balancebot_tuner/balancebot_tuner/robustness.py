@@ -505,11 +505,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                            seed=args.seed_start, runner=runner)
         result['figures'] = [] if args.no_plots else plot_figures(result, args.out)
         (args.out / 'robustness.json').write_text(cli.dump_json(result), encoding='utf-8')
-        report = write_report(result, args.out)
-        if args.json:
-            print(cli.dump_json(result))
-        else:
-            print(report.read_text(encoding='utf-8'))
+        cli.print_result(result, write_report(result, args.out), args.json)
         return 0
 
     try:

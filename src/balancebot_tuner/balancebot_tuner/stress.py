@@ -40,7 +40,7 @@ IMPULSE_NM = 3.0
 IMPULSE_S = 0.02
 
 
-class StressError(ValueError):
+class StressError(cli.CliError):
     """An unknown stress case, controller option or bad argument."""
 
 
@@ -239,18 +239,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 make_runner(args.engine, executor, args.workers or 1),
                                 estimator_options=cli.parse_options(args.estimator,
                                                                     'estimator option'))
-        report = write_report(result, args.out)
-        if args.json:
-            print(cli.dump_json(result))
-        else:
-            print(report.read_text(encoding='utf-8'))
+        cli.print_result(result, write_report(result, args.out), args.json)
         return 0
 
-    try:
-        return cli.run_main(PROG, body)
-    except StressError as exc:
-        print(f'{PROG}: error: {exc}', file=sys.stderr)
-        return cli.EXIT_USAGE
+    return cli.run_main(PROG, body)
 
 
 if __name__ == '__main__':
