@@ -66,11 +66,15 @@ W_INIT_EPSILON = 1e-3
 #: tilt error of a 30 deg start reshapes the surface within 0.2 s and the robot falls;
 #: docs/paper-deviations.md).
 DFLC_ERROR_RATE_WEIGHT = {'tilt': 0.3, 'wheel': 0.0}
-#: LQR weights of the prior of the working variants (x, x_dot, theta, theta_dot) and R: chosen
-#: for the DFLC on training seeds (docs/dflc.md "Prior"), independent of the ``lqr`` baseline's
-#: defaults so that re-tuning that baseline does not move the fuzzy controllers.
-PRIOR_Q: tuple[float, float, float, float] = (3.0, 30.0, 1000.0, 3.0)
-PRIOR_R = 1.0
+#: LQR weights of the prior of the working variants (x, x_dot, theta, theta_dot) and R,
+#: independent of the ``lqr`` baseline's defaults so that re-tuning that baseline does not move
+#: the fuzzy controllers. Chosen (docs/dflc.md "Robust prior") among the weightings whose LQR
+#: keeps every closed-loop pole of the linearized ZOH plant inside |z| < 1 with the fast pole
+#: at z >= -0.5 on the corners of body mass x0.65-1.35 and CoM distance x0.7-1.3 (the previous
+#: diag(3, 30, 1000, 3), R = 1 put it at z = -1.31, unstable, on the light and short corner),
+#: by falls, then tilt RMSE, on training seeds 0-1 of case1/case2 and family seed 7.
+PRIOR_Q: tuple[float, float, float, float] = (1.0, 100.0, 1000.0, 0.01)
+PRIOR_R = 10.0
 #: Position loop through the tilt reference (eq 18's time-varying ``theta_ref,k``; docs/dflc.md
 #: "Position loop"): ``theta_ref = theta_ref0 - clip(k_x (x - x_ref) + k_v x_dot, +-max)``
 #: (``x_dot - x_dot_ref`` for ``x_dot`` when driven).

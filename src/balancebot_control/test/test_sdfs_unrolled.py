@@ -137,8 +137,10 @@ def test_step2_refuses_other_input_counts():
         SDFS(3, 3).step2(0.1, 0.2, 1e-3, 1e-4, 1e-5)
 
 
-#: sha256 of :func:`_controller_run_hash` at commit 8d2bb3c (before the unrolled hot path)
+#: sha256 of :func:`_controller_run_hash` at commit 8d2bb3c (before the unrolled hot path),
+#: whose default prior weights the run keeps (:data:`PRIOR_AT_GOLDEN`).
 CONTROLLER_RUN_GOLDEN = '0c42079236f4ed5152b699865ea1df2177622932de6b1e6f1ac597eece699863'
+PRIOR_AT_GOLDEN = {'prior_q': [3.0, 30.0, 1000.0, 3.0], 'prior_r': 1.0}
 
 
 def _controller_run_hash() -> str:
@@ -147,7 +149,8 @@ def _controller_run_hash() -> str:
     rng = np.random.default_rng(7)
     for name in ('dflc', 'mjaya-dflc', 'dflc-literal'):
         for opts in ({}, {'position_loop': False}, {'adapt': False}):
-            ctl = make_controller(name, sc, **opts)
+            prior = PRIOR_AT_GOLDEN if name != 'dflc-literal' else {}
+            ctl = make_controller(name, sc, **opts, **prior)
             ctl.reset(np.random.default_rng(1))
             for k in range(800):
                 s = rng.normal(0.0, 1.0, 4) * (0.1, 0.5, 0.1, 1.0)

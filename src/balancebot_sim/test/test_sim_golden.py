@@ -36,6 +36,12 @@ SIM_GOLDEN = {
 }
 
 # (controller, scenario) -> sha256 of run_episode(..., seed=3) arrays at 8d2da63
+#: Controller options of the golden episodes: the mjaya-dflc defaults when the hashes were taken
+#: (prior weights before the robust prior, the fair-tuned eta of commit 08360f9), so that the
+#: hashes keep checking the simulator and runner rather than the controller's defaults.
+GOLDEN_OPTIONS = {'mjaya-dflc': {'prior_q': [3.0, 30.0, 1000.0, 3.0], 'prior_r': 1.0,
+                                 'eta_w': 0.0065487605743239094, 'eta_c': 0.0001,
+                                 'eta_sigma': 1.0e-05}}
 EPISODE_GOLDEN = {
     ('lqr', 'case1'): '3bef9d9e4987255592a2dab519351ce195e028396752ea68fc663b76db6d46c9',
     ('lqr', 'case2'): 'ea68a789f54f020cfd172ce500dbe055d244fa3b89f0cfc67fce7454c65280bc',
@@ -75,7 +81,8 @@ def test_simulator_bit_identical_to_planar_model(key):
 @pytest.mark.parametrize(('controller', 'name'), sorted(EPISODE_GOLDEN))
 def test_episode_bit_identical_to_planar_model(controller, name):
     episode = pytest.importorskip('balancebot_tuner.episode')
-    tr = episode.run_episode(load_scenario(name), controller, seed=3)
+    tr = episode.run_episode(load_scenario(name), controller, seed=3,
+                             controller_options=GOLDEN_OPTIONS.get(controller))
     h = hashlib.sha256()
     for a in (tr.t_s, tr.state, tr.estimate, tr.torque_cmd_nm, tr.torque_applied_nm,
               tr.final_state):
