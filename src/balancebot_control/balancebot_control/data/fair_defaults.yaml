@@ -112,9 +112,9 @@ controllers:
     git_commit: a9e52642e8bf4bd44c44e546d06d3de284b85ca6
   mjaya-dflc:
     values:
-      eta_w: 0.0065487605743239094
-      eta_c: 0.0001
-      eta_sigma: 1.0e-05
+      eta_w: 0.01
+      eta_c: 0.00010121326275495792
+      eta_sigma: 4.770273887952223e-05
     space:
       names:
       - eta_w
@@ -129,10 +129,10 @@ controllers:
       - 0.005
       - 0.001
       search: log10
-    j_train: 669.1745216242626
+    j_train: 77.6706441332621
     protocol_digest: 9e0210dcb075f89a
     command: python -m balancebot_tuner.fair --controllers mjaya-dflc --population 20 --iterations 30
-      --seeds 2 --draws 5 --out /tmp/fair/fuzzy --write-defaults /tmp/fair/fair_defaults.yaml --params-copy
-      /tmp/fair/tuned_eta.yaml
-    date: '2026-12-18T12:09:57Z'
-    git_commit: 08360f9d3f9990abcd8e8db93c6f430373a1180d
+      --seeds 2 --draws 5 --out /tmp/fair/fuzzy --write-defaults src/balancebot_control/balancebot_control/data/fair_defaults.yaml
+      --params-copy src/balancebot_control/balancebot_control/data/tuned_eta.yaml
+    date: '2026-12-24T10:34:18Z'
+    git_commit: 62826d12dacf21a4e21eb15d4a098035c45b7d0a
