@@ -21,4 +21,8 @@ export MPLBACKEND=Agg
 if [ -z "${NPY_DISABLE_CPU_FEATURES+x}" ] && [ -z "${NPY_ENABLE_CPU_FEATURES+x}" ]; then
   export NPY_DISABLE_CPU_FEATURES=X86_V4
 fi
+# OpenBLAS's AVX-512 kernels round the LQR design differently from the Haswell ones (same file).
+if [ -z "${OPENBLAS_CORETYPE+x}" ] && grep -qw avx2 /proc/cpuinfo 2>/dev/null; then
+  export OPENBLAS_CORETYPE=Haswell
+fi
 unset _bb_root _bb_nounset

@@ -663,12 +663,12 @@ class SimBoard:
         """The Trajectory's drive arrays for ``rows`` samples (a scenario with a drive profile).
 
         True yaw, yaw rate, world position and the yaw torques are the board's own. The profile is
-        played by the BOARD time (what the drive node sees in the stamps with ``stamp_source:
-        board``): episode sample k is board sample ``H + k`` (H held samples before the release).
+        taken from the release (the HIL resets the drive node just before it, and the drive node
+        plays the profile from its first sample after a reset): episode sample k is profile time
+        ``k Ts``, to within the few held samples the reset precedes the release by.
         ``drive_ref`` is the profile shaped as the drive node does (default DriveLimits, the
-        standing reference at board sample 0, one shaper step per period) - a reconstruction,
-        exact when the drive node answered from the board's first sample with default limits;
-        the measured yaw rate of the yaw loop is not known here (NaN).
+        standing reference at the release, one shaper step per period) - a reconstruction; the
+        measured yaw rate of the yaw loop is not known here (NaN).
         """
         from balancebot_control.drive import DriveLimits, VelocityShaper
 
@@ -678,18 +678,16 @@ class SimBoard:
             dtau_app = np.array(self.applied_yaw_log[:rows], dtype=float)
         yaw_full = np.zeros((rows, 4))
         yaw_full[:len(yaw)] = yaw
-        h = self.release_ticks or 0
-        cmd = np.array([self.scenario.drive_command_at((h + k) * self.ts) for k in range(rows)],
+        cmd = np.array([self.scenario.drive_command_at(k * self.ts) for k in range(rows)],
                        dtype=float).reshape(rows, 2)
         shaper = VelocityShaper(DriveLimits(), x_ref0_m=float(self.scenario.x_ref_m))
         refs = []
-        for i in range(h + rows):
+        for i in range(rows):
             if i > 0:
                 speed, rate = self.scenario.drive_command_at(i * self.ts)
                 shaper.update(speed, rate, self.ts)
-            if i >= h:
-                r = shaper.reference
-                refs.append((r.x_m, r.x_dot_mps, r.yaw_rate_radps))
+            r = shaper.reference
+            refs.append((r.x_m, r.x_dot_mps, r.yaw_rate_radps))
         out = {'drive_cmd': cmd, 'drive_ref': np.array(refs, dtype=float).reshape(rows, 3),
                'yaw_rad': yaw_full[:, 0], 'yaw_rate_radps': yaw_full[:, 1],
                'yaw_rate_meas_radps': np.full(rows, np.nan),

@@ -96,17 +96,18 @@ def test_episode_log_of_a_drive_scenario_has_the_drive_arrays(held):
     assert log['yaw_rate_radps'][-1] > 0.0 and log['yaw_rad'][-1] > 0.0
     assert log['yaw_rad'][0] == 0.0
     assert tuple(log['position_xy_m'][0]) == (sc.initial_state.x_m, 0.0)
-    # The profile at the board time of each sample (the stamps the drive node plays by).
-    t_board = (held + np.arange(150)) * sc.sample_time_s
-    np.testing.assert_array_equal(log['drive_cmd'], [sc.drive_command_at(t) for t in t_board])
-    # The reference shaped as the drive node (and the core runner) shapes it from board sample
-    # 0: standing at sample 0, one shaper step per period, shifted by the held samples.
+    # The profile from the release, whatever the held samples before it (the HIL resets the
+    # drive node just before the release and the node plays the profile from that reset).
+    t_episode = np.arange(150) * sc.sample_time_s
+    np.testing.assert_array_equal(log['drive_cmd'], [sc.drive_command_at(t) for t in t_episode])
+    # The reference shaped as the drive node (and the core runner) shapes it: standing at the
+    # release, one shaper step per period.
     shaper = VelocityShaper(DriveLimits(), sc.x_ref_m)
     refs = [shaper.reference]
-    for k in range(1, held + 150):
+    for k in range(1, 150):
         refs.append(shaper.update(*sc.drive_command_at(k * sc.sample_time_s),
                                   sc.sample_time_s))
-    want = [(r.x_m, r.x_dot_mps, r.yaw_rate_radps) for r in refs[held:]]
+    want = [(r.x_m, r.x_dot_mps, r.yaw_rate_radps) for r in refs]
     np.testing.assert_array_equal(log['drive_ref'], want)
 
 

@@ -59,7 +59,11 @@ MATCH_SETTLE_S = 0.5
 MATCH_KEYS = (('imu_subscribers', 'imu/data_raw', 'sub'),
               ('joint_state_subscribers', 'joint_states', 'sub'),
               ('command_publishers', 'wheel_torque_cmd', 'pub'))
-RESET_NODES = ('tilt_dflc', 'wheel_dflc', 'classical', 'fusion')   # ~/reset before release
+#: ~/reset before release. ``drive`` too: while the board holds the robot the drive node plays
+#: the profile on board time, so without the reset its x_ref ran ahead of the held robot and its
+#: yaw integrator wound up against a robot that could not turn (the HIL drive test failed on a
+#: machine where the graph's start-up took longer than the profile's first second).
+RESET_NODES = ('tilt_dflc', 'wheel_dflc', 'classical', 'fusion', 'drive')
 #: One service attempt waits at most this long for its answer, then the (idempotent) request is
 #: sent again: Fast DDS drops a response when the client's response reader is not matched on the
 #: server side within 100 ms (rmw_fastrtps#467), and a lost answer must not wait out the run.
@@ -359,10 +363,10 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     metrics = episode_metrics(traj, band_deg=DEFAULT_BAND_DEG, hold_s=DEFAULT_HOLD_S)
     names = METRIC_NAMES
     if scenario_drives(scenario):
-        # The drive node plays the profile on the board's time (stamps), which runs H held
-        # periods ahead of the episode's: score the profile's command steps on that time.
-        shift = (board.release_ticks or 0) * scenario.sample_time_s
-        metrics.update(drive_metrics(dataclasses.replace(traj, t_s=traj.t_s + shift)))
+        # The drive node (reset with the controllers just before the release) plays the profile
+        # from its first sample after the reset: a few held samples before the release, so the
+        # episode's time is the profile's time to within those samples.
+        metrics.update(drive_metrics(traj))
         names = (*METRIC_NAMES, *DRIVE_METRIC_NAMES)
     agg = aggregate([metrics])
     out: dict[str, Any] = {

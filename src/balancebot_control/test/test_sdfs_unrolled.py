@@ -141,6 +141,8 @@ def test_step2_refuses_other_input_counts():
 #: whose default prior weights the run keeps (:data:`PRIOR_AT_GOLDEN`).
 CONTROLLER_RUN_GOLDEN = '0c42079236f4ed5152b699865ea1df2177622932de6b1e6f1ac597eece699863'
 PRIOR_AT_GOLDEN = {'prior_q': [3.0, 30.0, 1000.0, 3.0], 'prior_r': 1.0}
+#: and the mjaya-dflc learning rates shipped then (the fair tuning of 2026-12-18).
+ETA_AT_GOLDEN = {'eta_w': 0.0065487605743239094, 'eta_c': 0.0001, 'eta_sigma': 1.0e-05}
 
 
 def _controller_run_hash() -> str:
@@ -150,7 +152,8 @@ def _controller_run_hash() -> str:
     for name in ('dflc', 'mjaya-dflc', 'dflc-literal'):
         for opts in ({}, {'position_loop': False}, {'adapt': False}):
             prior = PRIOR_AT_GOLDEN if name != 'dflc-literal' else {}
-            ctl = make_controller(name, sc, **opts, **prior)
+            eta = ETA_AT_GOLDEN if name == 'mjaya-dflc' else {}
+            ctl = make_controller(name, sc, **opts, **prior, **eta)
             ctl.reset(np.random.default_rng(1))
             for k in range(800):
                 s = rng.normal(0.0, 1.0, 4) * (0.1, 0.5, 0.1, 1.0)

@@ -34,6 +34,12 @@ from typing import Any
 DISPATCH_ENV = 'NPY_DISABLE_CPU_FEATURES'
 ENABLE_ENV = 'NPY_ENABLE_CPU_FEATURES'
 PINNED_FEATURES = 'X86_V4'
+#: OpenBLAS (numpy's and scipy's BLAS/LAPACK) picks its kernels by CPU at load: on an AVX-512
+#: CPU the SkylakeX kernels round the LQR's Riccati solution differently from the Haswell ones
+#: (measured: the golden episode hashes and the fair-tuning reference changed), so x86-64 CPUs
+#: with AVX2 get the Haswell kernels unless the user chose a core type.
+BLAS_CORETYPE_ENV = 'OPENBLAS_CORETYPE'
+PINNED_BLAS_CORETYPE = 'Haswell'
 
 _checked: list[str] | None = None
 
@@ -42,15 +48,32 @@ def pin_numpy_dispatch(environ: MutableMapping[str, str] | None = None,
                        modules: dict[str, Any] | None = None) -> bool:
     """Set ``NPY_DISABLE_CPU_FEATURES=X86_V4`` unless numpy is imported or either variable is set.
 
-    Returns True when it set the variable. Harmless on machines without AVX-512 or on other
+    Also ``OPENBLAS_CORETYPE=Haswell`` on an AVX2 CPU unless set (:data:`BLAS_CORETYPE_ENV`).
+    Returns True when it set the numpy variable. Harmless on machines without AVX-512 or on other
     architectures (numpy ignores a group the machine does not have).
     """
     env = os.environ if environ is None else environ
     mods = sys.modules if modules is None else modules
-    if 'numpy' in mods or DISPATCH_ENV in env or ENABLE_ENV in env:
+    if 'numpy' in mods:
+        return False
+    if BLAS_CORETYPE_ENV not in env and cpu_has_avx2():
+        env[BLAS_CORETYPE_ENV] = PINNED_BLAS_CORETYPE
+    if DISPATCH_ENV in env or ENABLE_ENV in env:
         return False
     env[DISPATCH_ENV] = PINNED_FEATURES
     return True
+
+
+def cpu_has_avx2(cpuinfo: str = '/proc/cpuinfo') -> bool:
+    """True on a Linux x86-64 CPU that reports ``avx2`` (where OpenBLAS's Haswell kernels run)."""
+    try:
+        with open(cpuinfo, encoding='ascii', errors='replace') as f:
+            for line in f:
+                if line.startswith('flags'):
+                    return 'avx2' in line.split()
+    except OSError:
+        return False
+    return False
 
 
 def math_mismatches(samples: int = 4096) -> list[str]:

@@ -13,18 +13,38 @@ from balancebot_sim import numerics
 
 
 @pytest.mark.parametrize(('environ', 'modules', 'pinned'), [
-    ({}, {}, True),
-    ({}, {'numpy': object()}, False),                                 # too late: numpy is in
-    ({'NPY_DISABLE_CPU_FEATURES': 'AVX512F'}, {}, False),              # the user's choice stays
-    ({'NPY_ENABLE_CPU_FEATURES': 'AVX2'}, {}, False),                  # numpy rejects both set
+    ({'OPENBLAS_CORETYPE': 'Zen'}, {}, True),
+    ({'OPENBLAS_CORETYPE': 'Zen'}, {'numpy': object()}, False),       # too late: numpy is in
+    ({'OPENBLAS_CORETYPE': 'Zen', 'NPY_DISABLE_CPU_FEATURES': 'AVX512F'}, {}, False),  # user's
+    ({'OPENBLAS_CORETYPE': 'Zen', 'NPY_ENABLE_CPU_FEATURES': 'AVX2'}, {}, False),  # both: error
 ])
 def test_pin_sets_the_variable_only_when_it_can_and_may(environ, modules, pinned):
     before = dict(environ)
     assert numerics.pin_numpy_dispatch(environ, modules) is pinned
     if pinned:
-        assert environ == {'NPY_DISABLE_CPU_FEATURES': 'X86_V4'}
+        assert environ == {'NPY_DISABLE_CPU_FEATURES': 'X86_V4', 'OPENBLAS_CORETYPE': 'Zen'}
     else:
         assert environ == before
+
+
+@pytest.mark.parametrize(('flags', 'avx2'), [
+    ('flags\t\t: fpu sse2 avx avx2 fma avx512f\n', True),
+    ('flags\t\t: fpu sse2 avx\n', False),
+])
+def test_avx2_is_read_from_cpuinfo(flags, avx2, tmp_path):
+    cpuinfo = tmp_path / 'cpuinfo'
+    cpuinfo.write_text('processor\t: 0\n' + flags, encoding='ascii')
+    assert numerics.cpu_has_avx2(str(cpuinfo)) is avx2
+    assert numerics.cpu_has_avx2(str(tmp_path / 'missing')) is False
+
+
+@pytest.mark.parametrize('avx2', [True, False])
+def test_blas_core_type_is_pinned_on_avx2_cpus_only(avx2, monkeypatch):
+    monkeypatch.setattr(numerics, 'cpu_has_avx2', lambda: avx2)
+    environ: dict[str, str] = {'NPY_DISABLE_CPU_FEATURES': ''}
+    numerics.pin_numpy_dispatch(environ, {})
+    assert environ.get('OPENBLAS_CORETYPE') == ('Haswell' if avx2 else None)
+    assert environ['NPY_DISABLE_CPU_FEATURES'] == ''            # the user's numpy choice stays
 
 
 def test_numpy_matches_math_in_this_process():

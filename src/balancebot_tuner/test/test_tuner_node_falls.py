@@ -34,17 +34,18 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_falls_and_applied_effort_score_like_the_offline_objective(tmp_path):
-    """Released from 35 deg at 200 deg/s candidates fall: fall rows, penalty, applied torque match.
+    """Released from 40 deg at 300 deg/s candidates fall: fall rows, penalty, applied torque match.
 
-    (The DFLC recovers from 40 deg at rest within the 1 s episode, docs/robustness.md.)
+    (With the robust prior the DFLC recovers from 44 deg at rest and from 400 deg/s upright,
+    and from 35 deg at 200 deg/s, the release this test used before; docs/robustness.md.)
     """
     import yaml
     from balancebot_tuner.objective import episode_cost
 
     base = yaml.safe_load(load_scenario_path('case1').read_text())
-    base['initial_state']['theta_deg'] = 35.0
-    base['initial_state']['theta_dot_dps'] = 200.0
-    scenario_file = tmp_path / 'fall35.yaml'
+    base['initial_state']['theta_deg'] = 40.0
+    base['initial_state']['theta_dot_dps'] = 300.0
+    scenario_file = tmp_path / 'fall40.yaml'
     scenario_file.write_text(yaml.safe_dump(base))
     # Plant autostart on: ~/tune usually arrives while that first episode runs; the tuner
     # waits for its end before resetting (else the branches would adapt during the resets).
