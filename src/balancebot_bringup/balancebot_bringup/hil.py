@@ -59,11 +59,12 @@ MATCH_SETTLE_S = 0.5
 MATCH_KEYS = (('imu_subscribers', 'imu/data_raw', 'sub'),
               ('joint_state_subscribers', 'joint_states', 'sub'),
               ('command_publishers', 'wheel_torque_cmd', 'pub'))
-#: ~/reset before release. ``drive`` too: while the board holds the robot the drive node plays
-#: the profile on board time, so without the reset its x_ref ran ahead of the held robot and its
-#: yaw integrator wound up against a robot that could not turn (the HIL drive test failed on a
-#: machine where the graph's start-up took longer than the profile's first second).
-RESET_NODES = ('tilt_dflc', 'wheel_dflc', 'classical', 'fusion', 'drive')
+#: ~/reset before release, in this order. ``drive`` first: while the board holds the robot the
+#: drive node plays its profile from its first sample, so without the reset its x_ref ran ahead
+#: of the held robot and its yaw integrator wound up against a robot that could not turn (the
+#: HIL drive test failed on a machine where the graph's start-up took 5.3 s); first, so that the
+#: freshly reset controllers never adapt against its stale reference.
+RESET_NODES = ('drive', 'tilt_dflc', 'wheel_dflc', 'classical', 'fusion')
 #: One service attempt waits at most this long for its answer, then the (idempotent) request is
 #: sent again: Fast DDS drops a response when the client's response reader is not matched on the
 #: server side within 100 ms (rmw_fastrtps#467), and a lost answer must not wait out the run.
@@ -316,7 +317,8 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
         if not _arm_bridge(monitor, executor, end=end, dead=graph.dead) and not graph.dead():
             msg = 'serial_bridge/arm never succeeded (board not configured?)'
             raise HilError(msg)
-        resets = [spec.name for spec in specs if spec.name in RESET_NODES]
+        present = {spec.name for spec in specs}
+        resets = [name for name in RESET_NODES if name in present]
         _reset_then_release(board, monitor, executor, resets, end=end, dead=graph.dead,
                             latest=latest)
         hook_ctx = HilContext(board, graph, lambda timeout_s=5.0: _arm_bridge(
@@ -363,9 +365,10 @@ def run_hil(scenario_name: str = 'case1', controller: str = 'mjaya-dflc', seed: 
     metrics = episode_metrics(traj, band_deg=DEFAULT_BAND_DEG, hold_s=DEFAULT_HOLD_S)
     names = METRIC_NAMES
     if scenario_drives(scenario):
-        # The drive node (reset with the controllers just before the release) plays the profile
-        # from its first sample after the reset: a few held samples before the release, so the
-        # episode's time is the profile's time to within those samples.
+        # The drive node (reset before the controllers, just before the release) plays the
+        # profile from its first sample after the reset (the board's stamps, no sample grid): a
+        # few held samples before the release, so the episode's time leads the profile's by
+        # those samples (not corrected).
         metrics.update(drive_metrics(traj))
         names = (*METRIC_NAMES, *DRIVE_METRIC_NAMES)
     agg = aggregate([metrics])

@@ -17,9 +17,8 @@ nodes, and ``yaw_torque_cmd`` (WrenchStamped torque.z = ``dtau``), which the fus
 classical node) puts into ``wheel_torque_cmd`` within the headroom the total torque leaves.
 
 ``play_scenario: true`` plays the scenario's ``drive`` profile (``Scenario.drive_command_at`` of
-the time since the first sample after the last (re)start: in whole periods on the plant's grid,
-``sample_grid_s`` > 0, i.e. the sample time of a simulated episode; in seconds with wall-clock
-stamps, ``sample_grid_s`` 0, as on the robot) instead of ``cmd_vel``. A
+the sample time on the plant's grid, ``sample_grid_s`` > 0; of the time since the episode's first
+sample with wall-clock stamps, ``sample_grid_s`` 0, as on the robot) instead of ``cmd_vel``. A
 ``cmd_vel`` that is not finite or beyond the bounds of a command (2 m/s, 360 deg/s) is dropped
 with a throttled warning and counted; one within them is clipped to the limits by the shaper.
 The same stamp arriving again (the lockstep plant re-sending) is answered with the same
@@ -299,13 +298,9 @@ class DriveNode(NumericParametersMixin, Node):
             return
         if first or self._key0 is None:
             self._key0 = key
-        # The profile plays from the first sample after a (re)start: on the plant's grid in
-        # whole periods (the simulated plant starts at k = 0, so this is its sample time, bit for
-        # bit); with wall-clock stamps (grid 0: ROS time on the robot) in seconds. A board that
-        # held the robot before its release (HIL) starts the profile at the reset, not at boot.
-        since = key - self._key0
-        self.command = self._command(grid_seconds(since, self._grid) if self._grid > 0.0
-                                     else since * 1e-9)
+        # On the plant's sample grid (simulation, board stamps) the profile plays by sample time;
+        # wall-clock stamps (grid 0: ROS time on the robot) play it from the first sample.
+        self.command = self._command(t if self._grid > 0.0 else (key - self._key0) * 1e-9)
         try:
             # The episode's first sample gets the standing reference (as the core runner's
             # k = 0); every later one advances the shaper by its period.

@@ -253,15 +253,10 @@ def test_parameters_are_validated(ros):
                   parameter_overrides=[Parameter('play_scenario', value=True)])
 
 
-@pytest.mark.parametrize(('start_ns', 'grid_s'), [(0, 0.01), (5_280 * MS, 0.01),
-                                                   (1_765_000_123_456_789_000, 0.0)])
+@pytest.mark.parametrize(('start_ns', 'grid_s'), [(0, 0.01), (1_765_000_123_456_789_000, 0.0)])
 def test_play_scenario_plays_the_drive_profile_by_sample_time_and_ignores_cmd_vel(ros, start_ns,
                                                                                  grid_s):
-    """From the first sample: in periods on the plant's grid, in seconds with ROS-time stamps.
-
-    A simulated episode starts at k = 0 (the sample time); a HIL board that held the robot for
-    5.28 s before the reset and release starts the profile at the release, not at its boot.
-    """
+    """By sample time on the plant's grid; from the first sample with ROS-time stamps (robot)."""
     from balancebot_sim.scenario import load_scenario
 
     ctx, ex, probe = ros

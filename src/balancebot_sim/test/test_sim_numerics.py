@@ -56,9 +56,21 @@ def test_numpy_matches_math_in_this_process():
 
 def _child_env() -> dict[str, str]:
     env = dict(os.environ)
-    env.pop('NPY_DISABLE_CPU_FEATURES', None)
-    env.pop('NPY_ENABLE_CPU_FEATURES', None)
+    for name in ('NPY_DISABLE_CPU_FEATURES', 'NPY_ENABLE_CPU_FEATURES', 'OPENBLAS_CORETYPE'):
+        env.pop(name, None)
     return env
+
+
+@pytest.mark.parametrize('module', ['balancebot_tuner.tune', 'balancebot_tuner.evaluate',
+                                    'balancebot_control.lqr', 'balancebot_bringup.demo'])
+def test_every_package_pins_before_its_modules_import_numpy(module):
+    """``python -m balancebot_tuner.tune`` etc.: the package __init__ pins before numpy loads."""
+    code = (f'import os, importlib; importlib.import_module({module!r})\n'
+            'from balancebot_sim.numerics import math_mismatches\n'
+            'print(os.environ["NPY_DISABLE_CPU_FEATURES"], math_mismatches())\n')
+    out = subprocess.run([sys.executable, '-c', code], env=_child_env(), capture_output=True,
+                         text=True, timeout=120, check=True).stdout.split()
+    assert out == ['X86_V4', '[]']
 
 
 def test_importing_balancebot_sim_first_pins_a_fresh_process():

@@ -103,21 +103,27 @@ def _worker_fingerprint() -> str:
     return code_fingerprint()
 
 
-def _worker_numerics() -> list[str]:
-    from balancebot_sim.numerics import math_mismatches
-    return math_mismatches()
+def _worker_numerics(blas_coretype: str | None) -> list[str]:
+    from balancebot_sim.numerics import BLAS_CORETYPE_ENV, math_mismatches
+    bad = math_mismatches()
+    mine = os.environ.get(BLAS_CORETYPE_ENV)
+    if mine != blas_coretype:
+        bad.append(f'{BLAS_CORETYPE_ENV}={mine!r} (client {blas_coretype!r})')
+    return bad
 
 
 def check_worker_numerics(results: dict[str, list[str]]) -> None:
-    """Refuse workers whose numpy exp/sin/cos/arctan2 round unlike ``math`` (sim.numerics).
+    """Refuse workers whose numerics differ from the client's (balancebot_sim.numerics).
 
-    Their batched episodes would not reproduce the scalar runner, so results would depend on
-    which worker ran them.
+    numpy's exp/sin/cos/arctan2 rounding unlike ``math``, or another OpenBLAS core type than the
+    client's: their episodes would not reproduce the scalar runner or the client's LQR design,
+    so results would depend on which worker ran them.
     """
     bad = {w: names for w, names in results.items() if names}
     if bad:
-        msg = (f'Dask workers whose numpy rounds differently from math: {bad}; start them with '
-               'NPY_DISABLE_CPU_FEATURES=X86_V4 in their environment (tools/ros_env.sh sets it)')
+        msg = (f'Dask workers whose numerics differ from this client: {bad}; start them with '
+               "NPY_DISABLE_CPU_FEATURES=X86_V4 and the client's OPENBLAS_CORETYPE in their "
+               'environment (tools/ros_env.sh sets both)')
         raise ExecutorError(msg)
 
 
@@ -157,7 +163,8 @@ def open_executor(kind: str = 'process', workers: int | None = None,
             msg = (f'Dask workers run other code than this client (code fingerprint {mine}): '
                    f'{other}; install the same checkout on every worker')
             raise ExecutorError(msg)
-        check_worker_numerics(client.run(_worker_numerics))
+        check_worker_numerics(client.run(_worker_numerics,
+                                         os.environ.get('OPENBLAS_CORETYPE')))
         yield client.get_executor()
 
 

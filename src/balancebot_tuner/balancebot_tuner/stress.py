@@ -9,8 +9,9 @@ controllers keep their nominal design, as ``evaluate --mismatch`` does) or in th
 conditions, not model errors, so design and plant both see them). :data:`STRESS_CASES` lists
 the issue's families at their extremes: body mass x0.65 / x1.35, CoM distance x0.7 / x1.3 and
 the four corners of both, initial tilt +-15 deg with +-50 deg/s of either sign, +-3 N*m
-impulses at 0, 0.3, 1, 2 and 5 s, a 0.15 N*m dead zone, the sensor noise doubled. Episode seeds
-start at 3000 (tuning uses 0-4, 2000-2001 and 11000+; the robustness family 1000+).
+impulses at 0, 0.3, 1, 2 and 5 s (+3 at 2 s is case1's and case2's own impulse, i.e.
+``nominal``), a 0.15 N*m dead zone, the sensor noise doubled. Episode seeds start at 3000
+(tuning uses 0-4, 2000-2001 and 11000+; the robustness family 1000+).
 
 Output: ``stress.md`` (falls per case and controller, the tilt RMSE / x RMS / effort of the
 episodes that stayed up beside them) and ``stress.json``; ``--json`` prints the JSON.
@@ -95,6 +96,8 @@ def _cases() -> tuple[StressCase, ...]:
                 episode={'initial_state.theta_deg': tilt, 'initial_state.theta_dot_dps': rate}))
     for t_s in (0.0, 0.3, 1.0, 2.0, 5.0):
         for sign in (1.0, -1.0):
+            if t_s == 2.0 and sign > 0.0:
+                continue           # case1's and case2's own impulse: the 'nominal' case
             out.append(StressCase(
                 f'impulse_{sign * IMPULSE_NM:+g}nm_at_{t_s:g}s',
                 f'{sign * IMPULSE_NM:+g} N*m for {IMPULSE_S:g} s at t = {t_s:g} s',
@@ -116,6 +119,9 @@ def stress_cases(names: Sequence[str] | None = None) -> tuple[StressCase, ...]:
         return STRESS_CASES
     known = {c.name: c for c in STRESS_CASES}
     unknown = [n for n in names if n not in known]
+    if len(set(names)) != len(names):
+        msg = f'stress cases named twice: {sorted(n for n in set(names) if names.count(n) > 1)}'
+        raise StressError(msg)
     if unknown:
         msg = f'unknown stress case(s) {unknown}; known: {", ".join(known)}'
         raise StressError(msg)
@@ -140,7 +146,11 @@ def run_stress(controllers: Sequence[str], cases: Sequence[StressCase],
                scenarios: Sequence[Any], seeds: Sequence[int], runner: Any, *,
                estimator_options: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Rows of :func:`balancebot_tuner.robustness.robust_metrics` and a summary per cell."""
-    rows = runner(stress_jobs(controllers, cases, scenarios, seeds, estimator_options))
+    jobs = stress_jobs(controllers, cases, scenarios, seeds, estimator_options)
+    rows = runner(jobs)
+    if len(rows) != len(jobs):
+        msg = f'the runner returned {len(rows)} rows for {len(jobs)} episodes'
+        raise StressError(msg)
     per = len(scenarios) * len(seeds)
     out: dict[str, Any] = {'scenarios': [s.name for s in scenarios], 'seeds': list(seeds),
                            'estimator_options': dict(estimator_options or {}),

@@ -77,3 +77,13 @@ def test_workers_whose_numpy_rounds_differently_are_refused():
     check_worker_numerics({'tcp://127.0.0.1:1': [], 'tcp://127.0.0.1:2': []})
     with pytest.raises(ExecutorError, match=r'127.0.0.1:2.*exp.*NPY_DISABLE_CPU_FEATURES=X86_V4'):
         check_worker_numerics({'tcp://127.0.0.1:1': [], 'tcp://127.0.0.1:2': ['exp']})
+
+
+def test_a_worker_with_another_blas_core_type_is_reported(monkeypatch):
+    from balancebot_tuner import executors
+
+    monkeypatch.setenv('OPENBLAS_CORETYPE', 'SkylakeX')
+    assert executors._worker_numerics('SkylakeX') == executors._worker_numerics('SkylakeX')
+    assert not any('OPENBLAS' in n for n in executors._worker_numerics('SkylakeX'))
+    assert any("OPENBLAS_CORETYPE='SkylakeX' (client 'Haswell')" in n
+               for n in executors._worker_numerics('Haswell'))

@@ -19,6 +19,7 @@ def case1():
 def test_the_issue_families_are_all_there():
     names = [c.name for c in stress.STRESS_CASES]
     assert len(names) == len(set(names))
+    assert 'impulse_+3nm_at_2s' not in names          # the scenarios' own impulse: 'nominal'
     for expected in ('mass_x0.65', 'mass_x1.35', 'com_x0.7', 'com_x1.3', 'mass_x0.65_com_x0.7',
                      'mass_x1.35_com_x1.3', 'start_+15deg_+50dps', 'start_-15deg_-50dps',
                      'impulse_+3nm_at_0s', 'impulse_-3nm_at_5s', 'dead_zone_0.15',
@@ -54,6 +55,8 @@ def test_impulse_and_start_cases_set_what_they_say(case1):
 def test_unknown_case_is_rejected_and_order_is_kept():
     with pytest.raises(stress.StressError, match='unknown stress case'):
         stress.stress_cases(['nominal', 'no_such_case'])
+    with pytest.raises(stress.StressError, match='named twice'):
+        stress.stress_cases(['nominal', 'nominal'])
     picked = stress.stress_cases(['dead_zone_0.15', 'nominal'])
     assert [c.name for c in picked] == ['nominal', 'dead_zone_0.15']
 
@@ -79,6 +82,8 @@ def test_run_stress_groups_rows_per_controller_and_case(case1, tmp_path):
     assert '| CoM distance x0.7 | 0/2 1.00° 0.10 m 1.00 | **2/2** |' in md
     assert '| **all cases: falls** | 0/4 | 2/4 |' in md
     assert json.loads((tmp_path / 'stress.json').read_text())['seeds'] == [3000, 3001]
+    with pytest.raises(stress.StressError, match='3 rows for 8 episodes'):
+        stress.run_stress(['lqr', 'pid'], cases, [case1], [3000, 3001], lambda jobs: jobs[:3])
 
 
 def test_cli_runs_real_episodes_and_reports_a_fall(tmp_path, capsys):
