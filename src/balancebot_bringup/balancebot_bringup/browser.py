@@ -24,6 +24,10 @@ FLAGS = ('--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-
          '--hide-scrollbars')
 
 
+#: Attempts to remove the temporary profile after Chromium exited (0.2 s apart).
+PROFILE_REMOVE_ATTEMPTS = 10
+
+
 class BrowserError(RuntimeError):
     """Chromium is missing, did not start, or a DevTools call failed (the message says why)."""
 
@@ -78,7 +82,15 @@ class HeadlessPage:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait(timeout=10)
-        self._profile.cleanup()
+        # Chromium's helper processes can still write into the profile for a moment after the
+        # browser process exited ("Directory not empty" under load): retry, then let it go.
+        for _ in range(PROFILE_REMOVE_ATTEMPTS):
+            try:
+                self._profile.cleanup()
+                return
+            except OSError:
+                time.sleep(0.2)
+        shutil.rmtree(self._profile.name, ignore_errors=True)
 
     def _devtools_port(self) -> int:
         active = Path(self._profile.name) / 'DevToolsActivePort'
