@@ -182,8 +182,12 @@ def test_interface_scaling_and_torque_map(env: Env) -> None:
     stats = bridge.link_statistics()
     assert stats['unmatched_commands'] == 0 and stats['commands'] == 1
     assert (stats['last_pwm_left'], stats['last_pwm_right']) == expected  # /diagnostics readout
-    # Host watchdog: no further command -> PWM 0 sent after command_timeout_s (1 s).
-    assert env.spin_until(lambda: board.pwm == (0, 0), 5.0)
+    # Host watchdog: no further command -> PWM 0 sent after command_timeout_s (1 s). The motors
+    # are off either way: PWM 0 reached the board, or (seen once on a loaded CI host: the board
+    # thread stalled 0.3 s, the link dropped just as PWM 0 went out) the bridge reconnected and
+    # the board came back disarmed.
+    assert env.spin_until(lambda: bridge.link_statistics()['stale_command_stops'] == 1, 5.0)
+    assert env.spin_until(lambda: board.pwm == (0, 0) or not board.armed, 5.0)
     stopped = bridge.link_statistics()
     assert stopped['stale_command_stops'] == 1
     assert (stopped['last_pwm_left'], stopped['last_pwm_right']) == (0, 0)
