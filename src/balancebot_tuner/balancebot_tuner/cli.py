@@ -194,6 +194,16 @@ def user_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+def check_controllers(names: Sequence[str]) -> None:
+    """Raise :class:`CliError` naming the registry controllers if any of ``names`` is unknown."""
+    from balancebot_control.registry import controller_names
+
+    unknown = [c for c in names if c not in controller_names()]
+    if unknown:
+        msg = f'unknown controller(s) {unknown}; choose from {", ".join(controller_names())}'
+        raise CliError(msg)
+
+
 def print_result(result: Any, report: Path, as_json: bool) -> None:
     """Print ``result`` as JSON (``--json``) or the markdown ``report`` a CLI just wrote."""
     if as_json:

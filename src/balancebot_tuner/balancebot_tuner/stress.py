@@ -232,12 +232,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     def body() -> int:
-        from balancebot_control.registry import controller_names
-
-        unknown = [c for c in args.controllers if c not in controller_names()]
-        if unknown:
-            msg = f'unknown controller(s) {unknown}; choose from {", ".join(controller_names())}'
-            raise StressError(msg)
+        cli.check_controllers(args.controllers)
         if args.seeds < 1:
             msg = f'--seeds must be >= 1, got {args.seeds}'
             raise StressError(msg)
