@@ -143,10 +143,16 @@ def test_node_process_serves_timers_topics_services_parameters_and_stops_cleanly
     ex.add_node(client_node)
 
     def call(client, request):
+        # Both requests are idempotent; Fast DDS drops an answer whose reader was not matched on
+        # the server within 100 ms (rmw_fastrtps#467, lost once in a fresh-clone CI run), so an
+        # unanswered request is sent again.
         assert node_main.spin_until(ex, client.service_is_ready, 60.0)
-        future = client.call_async(request)
-        assert node_main.spin_until(ex, future.done, 20.0)
-        return future.result()
+        for _ in range(4):
+            future = client.call_async(request)
+            if node_main.spin_until(ex, future.done, 5.0):
+                return future.result()
+            client.remove_pending_request(future)
+        pytest.fail(f'no answer from {client.service_name} in 4 attempts of 5 s')
 
     def set_gain(value):
         req = SetParameters.Request(parameters=[Parameter('gain', value=value)
